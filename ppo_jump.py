@@ -1,0 +1,840 @@
+"""PPO for the Ranger Max high jump, with the "recovery from injury" torque-limit curriculum.
+
+One file, CleanRL style (cleanrl/ppo_continuous_action.py): Args -> envs -> Agent -> loop of
+rollout, GAE, clipped-surrogate epochs, logs, checkpoints and the paper's 30-second jump test.
+
+    python ppo_jump.py --legs 1 --t-e 100 --t-a 50     # 10M steps at 100 N·m, then 20M at 50 N·m
+    python ppo_jump.py --legs 1 --t-a 100              # plain training at 100 N·m
+    python ppo_jump.py --jump-test results/RUN/checkpoints/ckpt_000000.pt --gui
+
+The paper is "Recovery from Injury: Learning Bipedal Jumping Skills with a Motor Output Torque
+Limit Curriculum"; eq. (n) below refers to it.
+"""
+
+from __future__ import annotations
+
+import csv
+import inspect
+import json
+import math
+import multiprocessing as mp
+import os
+import platform
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn as nn
+import tyro
+from torch.distributions.normal import Normal
+
+from ranger_env import RangerJumpEnv
+
+
+@dataclass
+class Args:
+    # --- experiment (paper Sect. 5)
+    legs: int = 1
+    """1: the planar one-legged robot; 2: the 3-D two-legged robot"""
+    t_a: float = 50.0
+    """T_A, the actual motor torque limit [N·m]: stage 2, plain training and every jump test"""
+    t_e: float | None = None
+    """T_E, the enlarged torque limit of curriculum stage 1 [N·m]; unset or equal to --t-a: plain training"""
+    curriculum_steps: int = 10_000_000
+    """steps of stage 1 (at T_E) before every env switches to T_A (ignored in plain training)"""
+    total_timesteps: int = 30_000_000
+    """total environment steps, both stages together"""
+    seed: int = 1
+    """seed of torch, numpy and the environments"""
+    env_kwargs: str = "{}"
+    """JSON object of extra RangerJumpEnv keyword arguments (reward constants, gains, rates), e.g. '{"k_h": 50}'"""
+
+    # --- run folder, logs, checkpoints
+    results_dir: str = "results"
+    """where the run folder is made"""
+    run_name: str | None = None
+    """run folder name; default: from legs, limits and seed, e.g. 1leg_te100_ta50_s1"""
+    save_every: int = 5_000_000
+    """steps between checkpoints (each gets a jump test); one is also written at the end"""
+    eval_seconds: float = 30.0
+    """length of the jump test at T_A [s]"""
+    resume: bool = False
+    """continue the run in the run folder from its last checkpoint"""
+    tensorboard: bool = True
+    """also write TensorBoard events into the run folder"""
+
+    # --- vectorised environments
+    num_envs: int = 16
+    """parallel environments"""
+    num_workers: int = 2
+    """worker processes holding num_envs/num_workers envs each; 0 steps every env in this process"""
+
+    # --- PPO (eq. (1)) hyperparameters
+    num_steps: int = 256
+    """steps per env per rollout"""
+    learning_rate: float = 3e-4
+    """Adam learning rate at the start"""
+    anneal_lr: bool = True
+    """anneal the learning rate linearly to 0 over the run"""
+    gamma: float = 0.99
+    """discount factor"""
+    gae_lambda: float = 0.95
+    """lambda of generalised advantage estimation"""
+    num_minibatches: int = 4
+    """minibatches per epoch"""
+    update_epochs: int = 10
+    """epochs over each rollout"""
+    norm_adv: bool = True
+    """normalise advantages per minibatch"""
+    clip_coef: float = 0.2
+    """epsilon of the clipped surrogate objective, eq. (1)"""
+    clip_vloss: bool = True
+    """clip the value loss like the policy"""
+    ent_coef: float = 0.0
+    """entropy bonus coefficient"""
+    vf_coef: float = 0.5
+    """value loss coefficient"""
+    max_grad_norm: float = 0.5
+    """gradient clipping norm"""
+    target_kl: float | None = None
+    """stop an update's epochs early when the approximate KL exceeds this"""
+    hidden: int = 128
+    """units of each of the two hidden layers of actor and critic (ML-Agents' default)"""
+    init_log_std: float = 0.0
+    """initial log standard deviation of the Gaussian policy"""
+    norm_reward: bool = True
+    """scale rewards by a running std of the discounted return (kept in the checkpoint)"""
+
+    # --- jump test of a checkpoint from the command line
+    jump_test: str | None = None
+    """path of a checkpoint: run only its jump test at T_A and exit"""
+    gui: bool = False
+    """with --jump-test: watch it in the PyBullet GUI"""
+    gif: str | None = None
+    """with --jump-test: save the test as a GIF at this path"""
+
+    # --- derived at run time
+    batch_size: int = field(default=0, init=False)
+    minibatch_size: int = field(default=0, init=False)
+    num_iterations: int = field(default=0, init=False)
+
+    @property
+    def curriculum(self) -> bool:
+        return self.t_e is not None and self.t_e != self.t_a
+
+    def default_run_name(self) -> str:
+        limits = f"te{self.t_e:g}_ta{self.t_a:g}" if self.curriculum else f"ta{self.t_a:g}"
+        return f"{self.legs}leg_{limits}_s{self.seed}"
+
+
+class UsageError(Exception):
+    """A mistake of the user's: printed as one line, exit code 2."""
+
+
+def check_args(args: Args) -> dict[str, Any]:
+    """Validate the flags; return the parsed env kwargs."""
+    if args.legs not in (1, 2):
+        raise UsageError(f"--legs must be 1 or 2, got {args.legs}")
+    if not (math.isfinite(args.t_a) and args.t_a > 0):
+        raise UsageError(f"--t-a must be a torque limit > 0 N·m, got {args.t_a}")
+    if args.t_e is not None and not (math.isfinite(args.t_e) and args.t_e >= args.t_a):
+        raise UsageError(f"--t-e must be >= --t-a ({args.t_a} N·m): the curriculum starts stronger, got {args.t_e}")
+    if args.total_timesteps <= 0:
+        raise UsageError(f"--total-timesteps must be > 0, got {args.total_timesteps}")
+    if args.curriculum and not 0 < args.curriculum_steps < args.total_timesteps:
+        raise UsageError(
+            f"--curriculum-steps must lie between 0 and --total-timesteps ({args.total_timesteps}), "
+            f"got {args.curriculum_steps}"
+        )
+    for name in ("num_envs", "num_steps", "num_minibatches", "update_epochs", "save_every"):
+        if getattr(args, name) <= 0:
+            raise UsageError(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
+    if args.num_workers < 0 or args.num_workers > args.num_envs:
+        raise UsageError(f"--num-workers must be between 0 and --num-envs ({args.num_envs}), got {args.num_workers}")
+    if args.eval_seconds <= 0:
+        raise UsageError(f"--eval-seconds must be > 0, got {args.eval_seconds}")
+    if (args.num_envs * args.num_steps) % args.num_minibatches:
+        raise UsageError(
+            f"--num-minibatches ({args.num_minibatches}) must divide num_envs x num_steps "
+            f"({args.num_envs * args.num_steps})"
+        )
+    return parse_env_kwargs(args.env_kwargs)
+
+
+def parse_env_kwargs(text: str) -> dict[str, Any]:
+    try:
+        kwargs = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise UsageError(f"--env-kwargs must be a JSON object, e.g. '{{\"k_h\": 50}}': {e}") from None
+    if not isinstance(kwargs, dict):
+        raise UsageError(f"--env-kwargs must be a JSON object, got {text!r}")
+    allowed = set(inspect.signature(RangerJumpEnv.__init__).parameters) - {"self", "legs", "torque_limit", "render_mode"}
+    unknown = sorted(set(kwargs) - allowed)
+    if unknown:
+        raise UsageError(f"--env-kwargs: unknown argument(s) {unknown}; allowed: {sorted(allowed)}")
+    return kwargs
+
+
+# ============================================================================ vectorised envs
+class EpisodeStats:
+    """Running sums of one env's episode, reported when it ends."""
+
+    def __init__(self) -> None:
+        self.clear()
+
+    def clear(self) -> None:
+        self.ret, self.length, self.max_height = 0.0, 0, -math.inf
+        self.terms = {"reward_height": 0.0, "reward_angular": 0.0, "reward_fall": 0.0}
+
+    def add(self, reward: float, info: dict[str, Any]) -> None:
+        self.ret += reward
+        self.length += 1
+        self.max_height = max(self.max_height, info["jump_height"])
+        for k in self.terms:
+            self.terms[k] += info[k]
+
+    def summary(self) -> dict[str, float]:
+        return {"return": self.ret, "length": self.length, "max_height": self.max_height, **self.terms}
+
+
+class EnvGroup:
+    """Several envs stepped one after another, with auto-reset; runs in a worker or in-process."""
+
+    def __init__(self, legs: int, torque_limit: float, env_kwargs: dict[str, Any], seeds: list[int]) -> None:
+        self.envs = [RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_kwargs) for _ in seeds]
+        self.seeds = seeds
+        self.stats = [EpisodeStats() for _ in seeds]
+
+    def reset(self) -> np.ndarray:
+        for s in self.stats:
+            s.clear()
+        return np.stack([env.reset(seed=seed)[0] for env, seed in zip(self.envs, self.seeds)])
+
+    def step(self, actions: np.ndarray) -> tuple:
+        k = len(self.envs)
+        obs = np.empty((k, self.envs[0].observation_space.shape[0]), np.float32)
+        final_obs = np.zeros_like(obs)
+        rew, term, trunc = np.zeros(k), np.zeros(k, bool), np.zeros(k, bool)
+        terms, height = np.zeros((k, 3)), np.zeros(k)
+        episodes = []
+        for i, (env, a) in enumerate(zip(self.envs, actions)):
+            o, r, te, tr, info = env.step(a)
+            rew[i], term[i], trunc[i], height[i] = r, te, tr, info["jump_height"]
+            terms[i] = info["reward_height"], info["reward_angular"], info["reward_fall"]
+            self.stats[i].add(r, info)
+            if te or tr:
+                final_obs[i] = o
+                episodes.append(self.stats[i].summary())
+                self.stats[i].clear()
+                o, _ = env.reset()
+            obs[i] = o
+        return obs, rew, term, trunc, final_obs, terms, height, episodes
+
+    def set_torque_limit(self, t: float) -> list[float]:
+        for env in self.envs:
+            env.set_torque_limit(t)
+        return [env.torque_limit for env in self.envs]
+
+    def close(self) -> None:
+        for env in self.envs:
+            env.close()
+
+
+def _worker(conn, legs: int, torque_limit: float, env_kwargs: dict[str, Any], seeds: list[int]) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is handled by the trainer, which then closes us
+    group = EnvGroup(legs, torque_limit, env_kwargs, seeds)
+    try:
+        while True:
+            cmd, data = conn.recv()
+            if cmd == "close":
+                break
+            conn.send(getattr(group, cmd)(*data))
+    except (EOFError, KeyboardInterrupt):
+        pass
+    finally:
+        group.close()
+
+
+class VecEnv:
+    """num_envs RangerJumpEnvs split over worker processes, several per worker (PYBULLET.md: one env
+    per worker loses a third of the throughput to pipe round trips). num_workers=0: in-process."""
+
+    def __init__(self, num_envs: int, num_workers: int, legs: int, torque_limit: float, env_kwargs, seed: int):
+        seeds = [seed + i for i in range(num_envs)]
+        probe = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_kwargs)
+        self.single_observation_space, self.single_action_space = probe.observation_space, probe.action_space
+        self.control_dt = probe.control_dt
+        probe.close()
+        self.num_envs = num_envs
+        if num_workers == 0:
+            self.groups, self.conns = [EnvGroup(legs, torque_limit, env_kwargs, seeds)], []
+            return
+        ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+        chunks = np.array_split(np.array(seeds), num_workers)
+        self.groups, self.conns, self.procs = [], [], []
+        for chunk in chunks:
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(target=_worker, args=(child, legs, torque_limit, env_kwargs, chunk.tolist()), daemon=True)
+            proc.start()
+            child.close()
+            self.conns.append(parent)
+            self.procs.append(proc)
+        self.splits = np.cumsum([len(c) for c in chunks])[:-1]
+
+    def _call(self, cmd: str, per_group_args: list[tuple]) -> list:
+        if not self.conns:
+            return [getattr(self.groups[0], cmd)(*per_group_args[0])]
+        for conn, a in zip(self.conns, per_group_args):
+            conn.send((cmd, a))
+        return [conn.recv() for conn in self.conns]
+
+    def _n(self) -> int:
+        return max(1, len(self.conns))
+
+    def reset(self) -> np.ndarray:
+        return np.concatenate(self._call("reset", [()] * self._n()))
+
+    def step(self, actions: np.ndarray):
+        parts = [actions] if not self.conns else np.split(actions, self.splits)
+        out = self._call("step", [(p,) for p in parts])
+        arrays = [np.concatenate([o[k] for o in out]) for k in range(7)]
+        episodes = [e for o in out for e in o[7]]
+        return (*arrays, episodes)
+
+    def set_torque_limit(self, t: float) -> list[float]:
+        """Every env's limit becomes t; returns the limits the envs report back."""
+        return [x for part in self._call("set_torque_limit", [(t,)] * self._n()) for x in part]
+
+    def close(self) -> None:
+        if not self.conns:
+            self.groups[0].close()
+            return
+        for conn in self.conns:
+            try:
+                conn.send(("close", ()))
+            except (BrokenPipeError, OSError):
+                pass
+        for proc in self.procs:
+            proc.join(timeout=5)
+            if proc.is_alive():
+                proc.terminate()
+
+
+# ============================================================================ agent
+class RunningMeanStd(nn.Module):
+    """Running mean and variance (parallel algorithm); buffers, so they are saved with the model."""
+
+    def __init__(self, shape: tuple[int, ...]) -> None:
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(shape, dtype=torch.float64))
+        self.register_buffer("var", torch.ones(shape, dtype=torch.float64))
+        self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
+
+    def update(self, x: torch.Tensor) -> None:
+        x = x.double().reshape(-1, *self.mean.shape)
+        batch_mean, batch_var, n = x.mean(0), x.var(0, unbiased=False), x.shape[0]
+        delta, total = batch_mean - self.mean, self.count + n
+        self.mean += delta * n / total
+        self.var.copy_((self.var * self.count + batch_var * n + delta**2 * self.count * n / total) / total)
+        self.count.fill_(total)
+
+
+def layer_init(layer: nn.Linear, std: float = math.sqrt(2), bias: float = 0.0) -> nn.Linear:
+    nn.init.orthogonal_(layer.weight, std)
+    nn.init.constant_(layer.bias, bias)
+    return layer
+
+
+class Agent(nn.Module):
+    """Gaussian actor and value critic, two tanh layers each; the observation normaliser is part
+    of the model, so a checkpoint evaluates exactly as it was trained."""
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: int = 128, init_log_std: float = 0.0) -> None:
+        super().__init__()
+        self.obs_rms = RunningMeanStd((obs_dim,))
+
+        def mlp(out: int, std: float) -> nn.Sequential:
+            return nn.Sequential(
+                layer_init(nn.Linear(obs_dim, hidden)), nn.Tanh(),
+                layer_init(nn.Linear(hidden, hidden)), nn.Tanh(),
+                layer_init(nn.Linear(hidden, out), std=std),
+            )  # fmt: skip
+
+        self.critic = mlp(1, 1.0)
+        self.actor_mean = mlp(act_dim, 0.01)
+        self.actor_logstd = nn.Parameter(torch.full((1, act_dim), float(init_log_std)))
+
+    def normalize(self, obs: torch.Tensor) -> torch.Tensor:
+        z = (obs.double() - self.obs_rms.mean) / torch.sqrt(self.obs_rms.var + 1e-8)
+        return z.clamp(-10.0, 10.0).float()
+
+    def get_value(self, x: torch.Tensor) -> torch.Tensor:
+        return self.critic(x)
+
+    def get_action_and_value(self, x: torch.Tensor, action: torch.Tensor | None = None):
+        mean = self.actor_mean(x)
+        dist = Normal(mean, self.actor_logstd.expand_as(mean).exp())
+        if action is None:
+            action = dist.sample()
+        return action, dist.log_prob(action).sum(1), dist.entropy().sum(1), self.critic(x)
+
+
+# ============================================================================ checkpoints
+def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
+    """Write atomically: a kill at any moment leaves either the old file or the new one."""
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(state, tmp)
+    with open(tmp, "rb+") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    if not path.is_file():
+        raise UsageError(f"checkpoint {path} does not exist")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # a truncated or foreign file: say so in one line
+        raise UsageError(f"checkpoint {path} is unreadable or corrupt ({type(e).__name__})") from None
+    if not isinstance(ckpt, dict) or not {"agent", "config", "global_step"} <= set(ckpt):
+        raise UsageError(f"checkpoint {path} is not a ppo_jump.py checkpoint")
+    return ckpt
+
+
+def agent_from_checkpoint(ckpt: dict[str, Any]) -> Agent:
+    cfg = ckpt["config"]
+    obs_dim, act_dim = ckpt["agent"]["obs_rms.mean"].shape[0], ckpt["agent"]["actor_logstd"].shape[1]
+    agent = Agent(obs_dim, act_dim, cfg["hidden"])
+    agent.load_state_dict(ckpt["agent"])
+    agent.eval()
+    return agent
+
+
+def load_policy(path: str | Path):
+    """(act, config) of a checkpoint: act(obs) gives the mean action, normalisation included."""
+    ckpt = load_checkpoint(path)
+    return policy_of(agent_from_checkpoint(ckpt)), ckpt["config"]
+
+
+def policy_of(agent: Agent):
+    """The deterministic policy of the jump test: the mean action of the normalised observation."""
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return agent.actor_mean(agent.normalize(torch.as_tensor(obs).reshape(1, -1)))[0].numpy()
+
+    return act
+
+
+# ============================================================================ the jump test (Sect. 5)
+MIN_FLIGHT_SECONDS = 0.06  # a flight shorter than this (3 control steps) is contact chatter, not a jump
+
+
+def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, Any], seed: int = 0,
+              render_mode: str | None = None, frames: list | None = None) -> dict[str, float]:  # fmt: skip
+    """Roll out the mean action for `seconds` at T_A; the paper's figure is max_jump_height.
+
+    A jump is a flight (no body on the ground) of at least MIN_FLIGHT_SECONDS that ends in a
+    landing, not in a fall. `frames` (a list) collects rendered images when given.
+    """
+    env = RangerJumpEnv(legs=legs, torque_limit=t_a, render_mode=render_mode,
+                        **{**env_kwargs, "max_episode_seconds": seconds})  # fmt: skip
+    obs, info = env.reset(seed=seed)
+    max_h, max_clear, airtime, flights, flight, fell = 0.0, info["foot_clearance"], 0.0, 0, 0.0, False
+    for _ in range(env.max_steps):
+        obs, _, terminated, truncated, info = env.step(act(obs))
+        if frames is not None:
+            frames.append(env.render())
+        max_h, max_clear = max(max_h, info["jump_height"]), max(max_clear, info["foot_clearance"])
+        if info["airborne"]:
+            airtime += env.control_dt
+            flight += env.control_dt
+        else:
+            flights += flight >= MIN_FLIGHT_SECONDS
+            flight = 0.0
+        if terminated:  # a fall: the flight it ends (if any) is no jump
+            fell = True
+            break
+        if truncated:
+            flights += flight >= MIN_FLIGHT_SECONDS
+            break
+    env.close()
+    return {"max_jump_height": max_h, "max_foot_clearance": max_clear, "airtime": airtime,
+            "num_jumps": int(flights), "fell": int(fell)}  # fmt: skip
+
+
+# ============================================================================ logging
+TRAIN_COLUMNS = [
+    "global_step", "iteration", "stage", "torque_limit", "wall_time", "sps", "episodic_return", "episodic_length",
+    "jump_height_mean", "jump_height_max", "reward_height", "reward_angular", "reward_fall", "learning_rate",
+    "value_loss", "policy_loss", "entropy", "approx_kl", "clip_frac", "explained_variance",
+]  # fmt: skip
+EVAL_COLUMNS = ["global_step", "stage", "torque_limit", "max_jump_height", "max_foot_clearance", "airtime",
+                "num_jumps", "fell", "checkpoint"]  # fmt: skip
+WALL_CLOCK_COLUMNS = {"wall_time", "sps"}
+
+
+class CsvLog:
+    """A CSV file a row at a time, flushed as written; on resume, rows past the checkpoint are cut."""
+
+    def __init__(self, path: Path, columns: list[str], keep_until_step: int | None = None) -> None:
+        self.path, self.columns = path, columns
+        if keep_until_step is not None and path.exists():
+            with open(path, newline="") as f:
+                rows = [r for r in csv.DictReader(f) if r.get("global_step") and self._complete(r)]
+            rows = [r for r in rows if int(float(r["global_step"])) <= keep_until_step]
+            self._rewrite(rows)
+        elif not path.exists():
+            self._rewrite([])
+        self.file = open(path, "a", newline="")
+        self.writer = csv.DictWriter(self.file, columns)
+
+    def _complete(self, row: dict[str, str | None]) -> bool:
+        return all(row.get(c) is not None for c in self.columns)
+
+    def _rewrite(self, rows: list[dict[str, str]]) -> None:
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, self.columns)
+            w.writeheader()
+            w.writerows(rows)
+        os.replace(tmp, self.path)
+
+    def write(self, row: dict[str, Any]) -> None:
+        self.writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                               text=True, cwd=Path(__file__).parent).stdout.strip()  # fmt: skip
+        return out.stdout.strip() + ("-dirty" if dirty else "") if out.returncode == 0 else "unknown"
+    except OSError:
+        return "unknown"
+
+
+def run_config(args: Args, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    import pybullet
+
+    cfg = asdict(args)
+    cfg.update(
+        run_name=args.run_name, env_kwargs=env_kwargs, curriculum=args.curriculum,
+        command="python " + " ".join(sys.argv), git_commit=git_commit(),
+        versions={"python": platform.python_version(), "torch": torch.__version__, "numpy": np.__version__,
+                  "gymnasium": gym.__version__, "pybullet": pybullet.getAPIVersion()},
+        machine=f"{platform.machine()} {os.cpu_count()} cpus",
+    )  # fmt: skip
+    return cfg
+
+
+def mean_or_none(xs: list[float]) -> float | None:
+    return float(np.mean(xs)) if xs else None
+
+
+def fmt_eta(seconds: float) -> str:
+    seconds = int(max(0, seconds))
+    return f"{seconds // 3600}:{seconds % 3600 // 60:02d}:{seconds % 60:02d}"
+
+
+# ============================================================================ training
+class StopFlag:
+    """Ctrl-C (SIGINT) or SIGTERM asks the loop to checkpoint and stop at the end of the iteration."""
+
+    def __init__(self) -> None:
+        self.raised = False
+        signal.signal(signal.SIGINT, self._handler)
+        signal.signal(signal.SIGTERM, self._handler)
+
+    def _handler(self, signum, frame) -> None:
+        if self.raised:  # a second Ctrl-C: stop now
+            raise KeyboardInterrupt
+        self.raised = True
+        print("\nstopping: finishing this iteration, then writing a checkpoint (Ctrl-C again to abort)", flush=True)
+
+
+def train(args: Args) -> Path:
+    env_kwargs = check_args(args)
+    args.batch_size = args.num_envs * args.num_steps
+    args.minibatch_size = args.batch_size // args.num_minibatches
+    args.num_iterations = math.ceil(args.total_timesteps / args.batch_size)
+    args.run_name = args.run_name or args.default_run_name()
+    run_dir = Path(args.results_dir) / args.run_name
+    ckpt_dir = run_dir / "checkpoints"
+
+    start_ckpt = None
+    if args.resume:
+        found = sorted(ckpt_dir.glob("ckpt_*.pt"))
+        if not found:
+            raise UsageError(f"--resume: no checkpoint in {ckpt_dir} to resume from")
+        start_ckpt = load_checkpoint(found[-1])
+        saved = start_ckpt["config"]
+        for key in ("legs", "t_a", "t_e", "curriculum_steps", "seed", "num_envs", "num_steps", "hidden"):
+            if saved[key] != getattr(args, key):
+                raise UsageError(f"--resume: --{key.replace('_', '-')} is {getattr(args, key)} but the run used "
+                                 f"{saved[key]}; pass the run's own flags")  # fmt: skip
+    elif run_dir.exists() and any(run_dir.iterdir()):
+        raise UsageError(f"{run_dir} already holds a run: pass --resume to continue it or --run-name for a new one")
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+
+    # Reproducibility: same seed and flags, same numbers (on the same machine).
+    torch.set_num_threads(1)  # the env workers own the cores
+    torch.manual_seed(args.seed)  # the only random numbers of the trainer: sampling and minibatches
+    torch.use_deterministic_algorithms(True)
+
+    t_e = args.t_e if args.curriculum else args.t_a
+    stage = 1
+    global_step, first_iteration = 0, 1
+    if start_ckpt is not None:
+        global_step, first_iteration, stage = start_ckpt["global_step"], start_ckpt["iteration"] + 1, start_ckpt["stage"]
+    limit = t_e if stage == 1 else args.t_a
+    # A resumed run reseeds its envs: their mid-episode states are not in the checkpoint.
+    env_seed = args.seed * 1000 + (first_iteration - 1) * args.num_envs
+    envs = VecEnv(args.num_envs, args.num_workers, args.legs, limit, env_kwargs, env_seed)
+    obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
+
+    agent = Agent(obs_dim, act_dim, args.hidden, args.init_log_std)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
+    ret_rms = RunningMeanStd(())
+    if start_ckpt is not None:
+        agent.load_state_dict(start_ckpt["agent"])
+        optimizer.load_state_dict(start_ckpt["optimizer"])
+        ret_rms.load_state_dict(start_ckpt["ret_rms"])
+        torch.set_rng_state(start_ckpt["torch_rng"])
+
+    config = run_config(args, env_kwargs)
+    if start_ckpt is not None:  # keep the run's own config; note the resume
+        config = {**start_ckpt["config"], "resumed": [*start_ckpt["config"].get("resumed", []),
+                  {"global_step": global_step, "command": config["command"], "git_commit": config["git_commit"]}]}
+    with open(run_dir / "config.json.tmp", "w") as f:
+        json.dump(config, f, indent=2)
+    os.replace(run_dir / "config.json.tmp", run_dir / "config.json")
+    keep = global_step if start_ckpt is not None else None
+    train_log = CsvLog(run_dir / "train.csv", TRAIN_COLUMNS, keep)
+    eval_log = CsvLog(run_dir / "eval.csv", EVAL_COLUMNS, keep)
+    writer = None
+    if args.tensorboard:
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(run_dir), purge_step=global_step if start_ckpt is not None else None)
+
+    def checkpoint_and_test(iteration: int) -> None:
+        name = f"ckpt_{global_step:09d}.pt"
+        state = {"agent": agent.state_dict(), "optimizer": optimizer.state_dict(), "ret_rms": ret_rms.state_dict(),
+                 "global_step": global_step, "iteration": iteration, "stage": stage, "config": config,
+                 "torch_rng": torch.get_rng_state()}  # fmt: skip
+        save_checkpoint(ckpt_dir / name, state)
+        agent.eval()
+        result = jump_test(policy_of(agent), args.legs, args.t_a, args.eval_seconds, env_kwargs, seed=args.seed)
+        agent.train()
+        eval_log.write({"global_step": global_step, "stage": stage, "torque_limit": args.t_a, **result,
+                        "checkpoint": name})  # fmt: skip
+        if writer:
+            for k, v in result.items():
+                writer.add_scalar(f"eval/{k}", v, global_step)
+        print(f"checkpoint {name}: jump test at {args.t_a:g} N·m: max jump height {result['max_jump_height']:.3f} m, "
+              f"{result['num_jumps']} jumps, {'fell' if result['fell'] else 'did not fall'}", flush=True)  # fmt: skip
+
+    # storage for one rollout
+    obs_buf = torch.zeros((args.num_steps, args.num_envs, obs_dim))
+    raw_obs_buf = torch.zeros((args.num_steps, args.num_envs, obs_dim))
+    actions = torch.zeros((args.num_steps, args.num_envs, act_dim))
+    logprobs = torch.zeros((args.num_steps, args.num_envs))
+    rewards = torch.zeros((args.num_steps, args.num_envs))
+    dones = torch.zeros((args.num_steps, args.num_envs))
+    values = torch.zeros((args.num_steps, args.num_envs))
+
+    stop = StopFlag()
+    next_obs_raw = torch.as_tensor(envs.reset())
+    next_done = torch.zeros(args.num_envs)
+    disc_return = np.zeros(args.num_envs)
+    if start_ckpt is None:
+        checkpoint_and_test(0)
+    print(f"run {run_dir}: {args.legs} leg(s), "
+          + (f"curriculum {t_e:g} -> {args.t_a:g} N·m at {args.curriculum_steps:,} steps" if args.curriculum
+             else f"plain training at {args.t_a:g} N·m")
+          + f", {args.total_timesteps:,} steps, {args.num_envs} envs in {args.num_workers} workers", flush=True)  # fmt: skip
+    start_time, start_step = time.time(), global_step
+    next_save = (global_step // args.save_every + 1) * args.save_every
+    tty = sys.stdout.isatty()
+
+    try:
+        for iteration in range(first_iteration, args.num_iterations + 1):
+            if args.anneal_lr:
+                optimizer.param_groups[0]["lr"] = (1.0 - (iteration - 1) / args.num_iterations) * args.learning_rate
+            episodes, heights, terms = [], [], []
+            for step in range(args.num_steps):
+                # eq. (8) curriculum: from this step on every env runs at T_A
+                if stage == 1 and args.curriculum and global_step >= args.curriculum_steps:
+                    stage, limit = 2, args.t_a
+                    if set(envs.set_torque_limit(limit)) != {limit}:
+                        raise RuntimeError("an env did not take the new torque limit")
+                    print(f"\nstage 2 from step {global_step:,}: torque limit {t_e:g} -> {limit:g} N·m", flush=True)
+                global_step += args.num_envs
+                raw_obs_buf[step] = next_obs_raw
+                obs_buf[step] = agent.normalize(next_obs_raw)
+                dones[step] = next_done
+                with torch.no_grad():
+                    action, logprob, _, value = agent.get_action_and_value(obs_buf[step])
+                values[step], actions[step], logprobs[step] = value.flatten(), action, logprob
+                o, r, term, trunc, final_o, step_terms, height, eps = envs.step(action.numpy())
+                if args.norm_reward:
+                    disc_return = disc_return * args.gamma + r
+                    ret_rms.update(torch.as_tensor(disc_return))
+                    disc_return[term | trunc] = 0.0
+                    r = r / math.sqrt(ret_rms.var.item() + 1e-8)
+                # time-limit truncation is not a terminal state: bootstrap with the final observation's value
+                if trunc.any():
+                    with torch.no_grad():
+                        v_final = agent.get_value(agent.normalize(torch.as_tensor(final_o[trunc]))).flatten()
+                    r[trunc] += args.gamma * v_final.numpy()
+                rewards[step] = torch.as_tensor(r, dtype=torch.float32)
+                next_obs_raw, next_done = torch.as_tensor(o), torch.as_tensor(term | trunc, dtype=torch.float32)
+                episodes += eps
+                heights.append(height)
+                terms.append(step_terms)
+
+            # GAE
+            with torch.no_grad():
+                next_value = agent.get_value(agent.normalize(next_obs_raw)).reshape(1, -1)
+                advantages = torch.zeros_like(rewards)
+                lastgaelam = 0
+                for t in reversed(range(args.num_steps)):
+                    nextnonterminal = 1.0 - (next_done if t == args.num_steps - 1 else dones[t + 1])
+                    nextvalues = next_value if t == args.num_steps - 1 else values[t + 1]
+                    delta = rewards[t] + args.gamma * nextvalues * nextnonterminal - values[t]
+                    advantages[t] = lastgaelam = delta + args.gamma * args.gae_lambda * nextnonterminal * lastgaelam
+                returns = advantages + values
+
+            b_obs = obs_buf.reshape(-1, obs_dim)
+            b_logprobs, b_actions = logprobs.reshape(-1), actions.reshape(-1, act_dim)
+            b_advantages, b_returns, b_values = advantages.reshape(-1), returns.reshape(-1), values.reshape(-1)
+
+            # PPO update, eq. (1)
+            clipfracs = []
+            for _ in range(args.update_epochs):
+                b_inds = torch.randperm(args.batch_size)
+                for start in range(0, args.batch_size, args.minibatch_size):
+                    mb = b_inds[start : start + args.minibatch_size]
+                    _, newlogprob, entropy, newvalue = agent.get_action_and_value(b_obs[mb], b_actions[mb])
+                    logratio = newlogprob - b_logprobs[mb]
+                    ratio = logratio.exp()
+                    with torch.no_grad():
+                        approx_kl = ((ratio - 1) - logratio).mean()
+                        clipfracs.append(((ratio - 1.0).abs() > args.clip_coef).float().mean().item())
+                    mb_adv = b_advantages[mb]
+                    if args.norm_adv:
+                        mb_adv = (mb_adv - mb_adv.mean()) / (mb_adv.std() + 1e-8)
+                    pg_loss = torch.max(-mb_adv * ratio, -mb_adv * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef))
+                    pg_loss = pg_loss.mean()
+                    newvalue = newvalue.view(-1)
+                    if args.clip_vloss:
+                        v_clipped = b_values[mb] + (newvalue - b_values[mb]).clamp(-args.clip_coef, args.clip_coef)
+                        v_loss = 0.5 * torch.max((newvalue - b_returns[mb]) ** 2, (v_clipped - b_returns[mb]) ** 2).mean()
+                    else:
+                        v_loss = 0.5 * ((newvalue - b_returns[mb]) ** 2).mean()
+                    entropy_loss = entropy.mean()
+                    loss = pg_loss - args.ent_coef * entropy_loss + v_loss * args.vf_coef
+                    optimizer.zero_grad()
+                    loss.backward()
+                    nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
+                    optimizer.step()
+                if args.target_kl is not None and approx_kl > args.target_kl:
+                    break
+            # the normaliser moves after the update, so rollout and update saw the same inputs
+            agent.obs_rms.update(raw_obs_buf.reshape(-1, obs_dim))
+
+            y_pred, y_true = b_values.numpy(), b_returns.numpy()
+            var_y = np.var(y_true)
+            explained_var = np.nan if var_y == 0 else 1 - np.var(y_true - y_pred) / var_y
+            elapsed = time.time() - start_time
+            sps = (global_step - start_step) / max(elapsed, 1e-9)
+            heights_arr, terms_arr = np.array(heights), np.array(terms)
+            row = {
+                "global_step": global_step, "iteration": iteration, "stage": stage, "torque_limit": limit,
+                "wall_time": round(elapsed, 2), "sps": round(sps, 1),
+                "episodic_return": mean_or_none([e["return"] for e in episodes]),
+                "episodic_length": mean_or_none([e["length"] for e in episodes]),
+                "jump_height_mean": float(heights_arr.mean()), "jump_height_max": float(heights_arr.max()),
+                "reward_height": float(terms_arr[..., 0].mean()), "reward_angular": float(terms_arr[..., 1].mean()),
+                "reward_fall": float(terms_arr[..., 2].mean()),
+                "learning_rate": optimizer.param_groups[0]["lr"], "value_loss": v_loss.item(),
+                "policy_loss": pg_loss.item(), "entropy": entropy_loss.item(), "approx_kl": approx_kl.item(),
+                "clip_frac": float(np.mean(clipfracs)), "explained_variance": float(explained_var),
+            }  # fmt: skip
+            train_log.write(row)
+            if writer:
+                for k, v in row.items():
+                    if v is not None and k not in ("global_step", "iteration"):
+                        group = "losses" if k in ("value_loss", "policy_loss", "entropy", "approx_kl", "clip_frac",
+                                                  "explained_variance") else "charts"  # fmt: skip
+                        writer.add_scalar(f"{group}/{k}", v, global_step)
+            eta = (min(args.total_timesteps, args.num_iterations * args.batch_size) - global_step) / max(sps, 1e-9)
+            ret = row["episodic_return"]
+            line = (f"iter {iteration}/{args.num_iterations} | step {global_step:,} | stage {stage} at {limit:g} N·m | "
+                    f"{sps:,.0f} SPS | ETA {fmt_eta(eta)} | jump height max {row['jump_height_max']:.3f} m | "
+                    f"return {'-' if ret is None else f'{ret:.2f}'}")  # fmt: skip
+            print(("\r" + line + "   ") if tty else line, end="" if tty else "\n", flush=True)
+
+            final = iteration == args.num_iterations
+            if global_step >= next_save or final or stop.raised:
+                if tty:
+                    print()
+                checkpoint_and_test(iteration)
+                next_save = (global_step // args.save_every + 1) * args.save_every
+            if stop.raised:
+                print(f"stopped at step {global_step:,}; continue with the same flags and --resume", flush=True)
+                break
+    finally:
+        envs.close()
+        train_log.close()
+        eval_log.close()
+        if writer:
+            writer.close()
+    return run_dir
+
+
+def jump_test_cli(args: Args) -> None:
+    act, cfg = load_policy(args.jump_test)
+    env_kwargs = cfg.get("env_kwargs", {})
+    frames: list | None = [] if args.gif else None
+    mode = "human" if args.gui else ("rgb_array" if args.gif else None)
+    result = jump_test(act, cfg["legs"], cfg["t_a"], args.eval_seconds, env_kwargs, seed=cfg["seed"],
+                       render_mode=mode, frames=frames)  # fmt: skip
+    print(json.dumps({"checkpoint": str(args.jump_test), "torque_limit": cfg["t_a"], **result}))
+    if args.gif and frames:
+        import imageio.v2 as imageio
+
+        step = max(1, len(frames) // 300)  # at most 300 frames
+        frame_seconds = step / env_kwargs.get("control_hz", 50)
+        imageio.mimsave(args.gif, frames[::step], duration=frame_seconds, loop=0)
+        print(f"wrote {args.gif} ({len(frames[::step])} frames)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = tyro.cli(Args, args=argv, description=__doc__)
+    try:
+        if args.jump_test:
+            jump_test_cli(args)
+        else:
+            train(args)
+    except UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

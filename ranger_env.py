@@ -1,0 +1,499 @@
+"""Ranger Max high-jump environment (PyBullet), after "Recovery from Injury" (Sect. 3.2, 4).
+
+One file, one class: `RangerJumpEnv`. Registered as `RangerJump1Leg-v0` (planar, 3 joints)
+and `RangerJump2Leg-v0` (3-D, 8 joints). The class docstring is the spec.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pybullet as pb
+import pybullet_data
+
+URDF_DIR = Path(__file__).resolve().parent / "urdf"
+
+# Names the URDFs (urdf/build_urdf.py) give to the links and joints the env uses.
+SIDES = ("left", "right")
+LINKS_1, JOINTS_1 = ["hip", "thigh", "shank", "foot"], ["hfe", "kfe", "apd"]
+LEG_LINKS = {1: LINKS_1, 2: [f"{s}_{n}" for s in SIDES for n in LINKS_1]}
+JOINTS = {1: JOINTS_1, 2: [f"{s}_{n}" for s in SIDES for n in ("haa", *JOINTS_1)]}
+PLANAR_JOINTS = ["planar_x", "planar_z", "planar_pitch"]
+FOOT_BOX = {"size": (0.20, 0.08, 0.03), "centre": (0.05, 0.0, -0.015)}  # foot frame, from build_urdf.py
+
+
+def obs_layout(legs: int) -> dict[str, slice]:
+    """Index ranges of each part of eq. (2) in the observation vector."""
+    n_links = 1 + len(LEG_LINKS[legs])
+    sizes = {
+        "h": 1, "d": 3, "theta_d": 1, "G": n_links, "p": 3 * (n_links - 1), "p_dot": 3 * n_links,
+        "Theta": 4 * n_links, "Theta_dot": 3 * n_links, "a": len(JOINTS[legs]),
+    }  # fmt: skip
+    out, start = {}, 0
+    for name, size in sizes.items():
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
+class RangerJumpEnv(gym.Env):
+    """Ranger Max learns to high-jump in place.
+
+    ## Description
+    The Ranger Max humanoid of the paper (Table 1): a 2 kg pelvis and legs of hip (0.10 m, 1 kg),
+    thigh (0.40 m, 6.4 kg), shank (0.35 m, 1.3 kg) and foot (0.20 m, 0.3 kg). `legs=1` is the
+    planar one-legged robot (pelvis confined to the x-z plane, joints HFE, KFE, APD; 11 kg);
+    `legs=2` the 3-D robot (floating pelvis, joints HAA, HFE, KFE, APD per leg; 20 kg). Joint
+    positions are tracked by a PD controller whose torque is clipped by a torque limiter,
+    eq. (8), at every physics substep. The limit T_max (N·m) is `torque_limit`; the curriculum
+    changes it between steps with `set_torque_limit` (T_E in stage 1, T_A afterwards).
+
+    ## Action Space
+    `Box(-1, 1, (2n,))`, n = 3 (one leg) or 8 (two legs), eq. (7): `[p_target, T_lim]`.
+    | index | meaning | mapping |
+    |---|---|---|
+    | 0 .. n-1 | joint target p_target, joints in the order below | [-1, 1] -> joint range (Table 1) |
+    | n .. 2n-1 | torque-limit share T_lim of the same joints | [-1, 1] -> [0, 1] x T_max |
+    Joint order, one leg: hfe, kfe, apd. Two legs: left_haa, left_hfe, left_kfe, left_apd,
+    right_haa, right_hfe, right_kfe, right_apd. Ranges [deg]: HAA (-20, 0) left, (0, 20) right;
+    HFE (-50, 50) (+ = flexion, thigh forward); KFE (-110, 10) (- = flexion); APD (-50, 50)
+    (+ = dorsiflexion, toes up). Actions outside [-1, 1] are clipped; NaN/inf raise ValueError.
+    The paper normalises T_lim to [-1, 1] without saying how a negative value acts; we map it
+    linearly to a share in [0, 1], so -1 means a limp joint and +1 the full limit.
+
+    ## Control, eq. (8)
+    At every physics substep: `T_PD = kp (q_target - q) - kd q_dot`, then
+    `T = clip(T_PD, -share * T_max, share * T_max)`. |T| never exceeds share * T_max.
+
+    ## Observation Space
+    `Box(-inf, inf, (75,))` for one leg, `(136,)` for two legs: eq. (2),
+    `o = [h, d, theta_d, G, p, p_dot, Theta, Theta_dot, a]`. L = number of bodies: the pelvis
+    and then the leg links in the order hip, thigh, shank, foot (two legs: left leg first).
+    L = 5 (one leg) or 9 (two legs); J = number of joints = 3 or 8.
+    | part | one leg | two legs | meaning | unit |
+    |---|---|---|---|---|
+    | h | 0 | 0 | jump height: height of the reference point above its standing height | m |
+    | d | 1-3 | 1-3 | target direction, unit vector (always +x: jumps are in place) | - |
+    | theta_d | 4 | 4 | yaw of the pelvis' forward axis from d, (-pi, pi] | rad |
+    | G | 5-9 | 5-13 | 1 if that body touches the ground, else 0 (L values) | - |
+    | p | 10-21 | 14-37 | leg-link frame origins (their proximal joint) in the pelvis frame, (L-1) x 3 | m |
+    | p_dot | 22-36 | 38-64 | pelvis velocity, then leg-link origin velocities minus it, pelvis axes, L x 3 | m/s |
+    | Theta | 37-56 | 65-100 | body orientations, world frame, quaternion (x, y, z, w), L x 4 | - |
+    | Theta_dot | 57-71 | 101-127 | body angular velocities, world frame, L x 3 | rad/s |
+    | a | 72-74 | 128-135 | joint torques applied in the last substep, joint order above | N·m |
+    `obs_layout(legs)` returns these ranges as slices.
+
+    ## Rewards, eqs. (3)-(6), (9)
+    `r = r_height + r_angular + r_fall`, each term also in `info` as `reward_<term>`:
+    - `r_height = k_h (h - h_stimulus)^3` if h > h_stimulus, `k_h (h - h_penalty)^3` if
+      h < h_penalty, else 0; paid only while both horizontal pelvis velocities are within
+      (-v_max, v_max). (The paper writes K_h twice, in eqs. (4) and (9); we apply it once.)
+    - `r_angular = -k_a (|w_x| + |w_y| + |w_z|)`, pelvis angular velocity.
+    - `r_fall = -p_fall` when the robot falls (see Episode End).
+
+    ## Starting State
+    The standing pose `init_pose_deg` (HFE, KFE, APD; HAA 0) with the feet flat on the ground,
+    every joint angle perturbed by U(-reset_noise, reset_noise) rad from `self.np_random`,
+    zero velocity. h = 0 in the unperturbed pose.
+
+    ## Episode End
+    Termination (a fall, eq. (6)): h < h_min, or a knee (KFE joint) lower than h_kmin above the
+    ground. Truncation: after `max_episode_seconds` (`info["TimeLimit.truncated"]` is not
+    used; `truncated` is True).
+
+    ## Info
+    `jump_height` (h, m), `foot_clearance` (lowest foot point above the ground, m; negative
+    when it sinks in), `airborne` (no body touches the ground), `torques` (N·m, applied in the
+    last substep), `torque_limit` (T_max, N·m), `reward_height`, `reward_angular`,
+    `reward_fall`.
+
+    ## Arguments
+    | argument | default | meaning |
+    |---|---|---|
+    | legs | 1 | 1 (planar) or 2 (3-D) |
+    | torque_limit | 50.0 | T_max of eq. (8) [N·m], > 0 |
+    | render_mode | None | None, "human" (PyBullet GUI) or "rgb_array" (offscreen image) |
+    | kp | (300, 300, 300, 300) | P gains of HAA, HFE, KFE, APD [N·m/rad]: 150 N·m at 0.5 rad error |
+    | kd | (5, 5, 5, 0.5) | D gains [N·m·s/rad]; the 0.3 kg foot swings at about 0.002 kg·m², so a |
+    |    |                | larger APD gain makes the explicit damping unstable at 500 Hz (chatter) |
+    | physics_hz | 500 | physics rate; 1 kHz changes open-loop jump heights by < 5 % |
+    | control_hz | 50 | policy rate; must divide physics_hz |
+    | max_episode_seconds | 10.0 | episode time limit (truncation) |
+    | k_h | 100.0 | height reward gain K_h |
+    | h_stimulus | 0.05 | h above which height is rewarded [m] |
+    | h_penalty | -0.20 | h below which squatting is penalised [m] |
+    | v_max | 1.0 | horizontal pelvis speed above which r_height is withheld [m/s] |
+    | k_a | 0.05 | pelvis angular-velocity penalty gain K_a [1/(rad/s)] |
+    | p_fall | 10.0 | fall penalty P_fall |
+    | h_min | -0.40 | fall when h drops below this [m] (deepest crouch is about -0.3 m) |
+    | h_kmin | 0.15 | fall when a knee is lower than this [m] (0.38 m standing) |
+    | init_pose_deg | (10, -20, 10) | standing HFE, KFE, APD [deg]: slightly bent knees |
+    | reset_noise | 0.02 | joint-angle noise at reset [rad] |
+    | solver_iterations | 10 | PyBullet solver iterations (its default, 50, runs 1.5x slower; the open-loop |
+    |                   |    | 100 N·m jump moves by < 2 % between them) |
+    | max_joint_velocity | 200.0 | PyBullet's joint-speed clamp [rad/s] (its default is 100) |
+    | friction | 1.0 | lateral friction of ground and feet |
+    | render_size | (480, 360) | width, height of "rgb_array" images [px] |
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+
+    def __init__(
+        self,
+        legs: int = 1,
+        torque_limit: float = 50.0,
+        render_mode: str | None = None,
+        *,
+        kp: tuple[float, float, float, float] = (300.0, 300.0, 300.0, 300.0),
+        kd: tuple[float, float, float, float] = (5.0, 5.0, 5.0, 0.5),
+        physics_hz: int = 500,
+        control_hz: int = 50,
+        max_episode_seconds: float = 10.0,
+        k_h: float = 100.0,
+        h_stimulus: float = 0.05,
+        h_penalty: float = -0.20,
+        v_max: float = 1.0,
+        k_a: float = 0.05,
+        p_fall: float = 10.0,
+        h_min: float = -0.40,
+        h_kmin: float = 0.15,
+        init_pose_deg: tuple[float, float, float] = (10.0, -20.0, 10.0),
+        reset_noise: float = 0.02,
+        solver_iterations: int = 10,
+        max_joint_velocity: float = 200.0,
+        friction: float = 1.0,
+        render_size: tuple[int, int] = (480, 360),
+    ) -> None:
+        if legs not in (1, 2):
+            raise ValueError(f"legs must be 1 or 2, got {legs!r}")
+        if render_mode not in (None, "human", "rgb_array"):
+            raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got {render_mode!r}")
+        if physics_hz <= 0 or control_hz <= 0 or physics_hz % control_hz:
+            raise ValueError(f"physics_hz ({physics_hz}) must be a positive multiple of control_hz ({control_hz})")
+        if max_episode_seconds <= 0:
+            raise ValueError(f"max_episode_seconds must be > 0, got {max_episode_seconds!r}")
+        self.legs, self.render_mode = legs, render_mode
+        if len(kp) != 4 or len(kd) != 4:
+            raise ValueError(f"kp and kd take 4 gains each (HAA, HFE, KFE, APD), got {kp!r}, {kd!r}")
+        per_joint = [1, 2, 3] if legs == 1 else [0, 1, 2, 3] * 2
+        self.kp = [float(kp[k]) for k in per_joint]
+        self.kd = [float(kd[k]) for k in per_joint]
+        self.k_h, self.h_stimulus, self.h_penalty, self.v_max = k_h, h_stimulus, h_penalty, v_max
+        self.k_a, self.p_fall, self.h_min, self.h_kmin = k_a, p_fall, h_min, h_kmin
+        self.reset_noise, self.render_size = reset_noise, render_size
+        self.substeps = physics_hz // control_hz
+        self.control_dt = 1.0 / control_hz
+        self.max_steps = int(round(max_episode_seconds * control_hz))
+        self.metadata = {**self.metadata, "render_fps": control_hz}
+        self.set_torque_limit(torque_limit)
+
+        self._connect(physics_hz, solver_iterations)
+        self._load_robot(friction, max_joint_velocity)
+        self._init_pose = self._pose_vector(init_pose_deg)
+        self._place_standing()
+
+        n = len(self._joints)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2 * n,), np.float32)
+        self.layout = obs_layout(legs)
+        obs_dim = self.layout["a"].stop
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+        self._torques = [0.0] * n
+        self._steps = 0
+
+    # ------------------------------------------------------------------ setup
+    def _connect(self, physics_hz: int, solver_iterations: int) -> None:
+        mode = pb.GUI if self.render_mode == "human" else pb.DIRECT
+        self._cid = pb.connect(mode)
+        if self._cid < 0:
+            raise RuntimeError("could not connect to PyBullet (only one GUI window is allowed per process)")
+        c = {"physicsClientId": self._cid}
+        # Bind the hot-path calls to this client once, not at every substep.
+        self._step_sim = partial(pb.stepSimulation, **c)
+        self._joint_states = partial(pb.getJointStates, **c)
+        self._link_states = partial(pb.getLinkStates, **c)
+        self._contacts = partial(pb.getContactPoints, **c)
+        self._motor = partial(pb.setJointMotorControlArray, **c)
+        self._c = c
+        pb.resetSimulation(**c)
+        pb.setGravity(0, 0, -9.81, **c)
+        pb.setPhysicsEngineParameter(
+            fixedTimeStep=1.0 / physics_hz, numSolverIterations=solver_iterations,
+            deterministicOverlappingPairs=1, **c,
+        )  # fmt: skip
+        if mode == pb.GUI:
+            pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, **c)
+
+    def _load_robot(self, friction: float, max_joint_velocity: float) -> None:
+        c = self._c
+        self._plane = pb.loadURDF(str(Path(pybullet_data.getDataPath()) / "plane.urdf"), **c)
+        urdf = URDF_DIR / f"ranger_max_{self.legs}leg.urdf"
+        self._robot = pb.loadURDF(str(urdf), useFixedBase=self.legs == 1, flags=pb.URDF_USE_INERTIA_FROM_FILE, **c)
+        names = {}
+        for j in range(pb.getNumJoints(self._robot, **c)):
+            info = pb.getJointInfo(self._robot, j, **c)
+            names[info[12].decode()] = j  # child link name -> link index
+            names["joint:" + info[1].decode()] = j
+            if info[2] != pb.JOINT_FIXED:  # switch the default velocity motors off
+                pb.setJointMotorControl2(self._robot, j, pb.VELOCITY_CONTROL, force=0, **c)
+        self._joints = [names["joint:" + n] for n in JOINTS[self.legs]]
+        lower, upper = [], []
+        for j in self._joints:
+            info = pb.getJointInfo(self._robot, j, **c)
+            lower.append(info[8])
+            upper.append(info[9])
+        self.joint_lower, self.joint_upper = np.array(lower), np.array(upper)
+        self._pelvis = names["pelvis"] if self.legs == 1 else -1
+        self._leg_links = [names[n] for n in LEG_LINKS[self.legs]]
+        self._ref = names["height_ref"]
+        self._feet = [names[n] for n in LEG_LINKS[self.legs] if n.endswith("foot")]
+        self._knees = [names[n] for n in LEG_LINKS[self.legs] if n.endswith("shank")]
+        self._planar = [names["joint:" + n] for n in PLANAR_JOINTS] if self.legs == 1 else []
+        # Which slot of G each link fills; the hip link of the one-legged robot is rigid on the pelvis.
+        bodies = [self._pelvis, *self._leg_links]
+        self._contact_slot = {link: i for i, link in enumerate(bodies)}
+        self._state_links = [*(bodies if self.legs == 1 else self._leg_links), self._ref]
+        for link in [-1, *range(pb.getNumJoints(self._robot, **c))]:
+            pb.changeDynamics(
+                self._robot, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
+                maxJointVelocity=max_joint_velocity, lateralFriction=friction, restitution=0.0, **c,
+            )  # fmt: skip
+        pb.changeDynamics(self._plane, -1, lateralFriction=friction, restitution=0.0, **c)
+
+    def _pose_vector(self, init_pose_deg: tuple[float, float, float]) -> np.ndarray:
+        hfe, kfe, apd = np.radians(init_pose_deg)
+        pose = [hfe, kfe, apd] if self.legs == 1 else [0.0, hfe, kfe, apd] * 2
+        pose = np.array(pose)
+        if np.any(pose < self.joint_lower) or np.any(pose > self.joint_upper):
+            raise ValueError(f"init_pose_deg {init_pose_deg} lies outside the joint ranges of Table 1")
+        return pose
+
+    def _set_base(self, z: float) -> None:
+        c = self._c
+        if self.legs == 1:
+            for j, value in zip(self._planar, (0.0, z, 0.0)):
+                pb.resetJointState(self._robot, j, value, 0.0, **c)
+        else:
+            pb.resetBasePositionAndOrientation(self._robot, (0, 0, z), (0, 0, 0, 1), **c)
+            pb.resetBaseVelocity(self._robot, (0, 0, 0), (0, 0, 0), **c)
+
+    def _set_joints(self, q: np.ndarray) -> None:
+        for j, value in zip(self._joints, q):
+            pb.resetJointState(self._robot, j, float(value), 0.0, **self._c)
+
+    def _place_standing(self) -> None:
+        """Put the feet flat on the ground in the standing pose; remember h's zero and the state."""
+        self._set_base(1.0)
+        self._set_joints(self._init_pose)
+        lowest = self._foot_clearance(self._link_states(self._robot, self._feet, computeForwardKinematics=1))
+        self._set_base(1.0 - lowest)
+        self._ref_z0 = self._link_states(self._robot, [self._ref], computeForwardKinematics=1)[0][4][2]
+        self._standing_state = pb.saveState(**self._c)
+
+    # ------------------------------------------------------------------ API
+    def set_torque_limit(self, torque_limit: float) -> None:
+        """Change T_max of eq. (8) [N·m]; takes effect from the next physics substep."""
+        t = float(torque_limit)
+        if not math.isfinite(t) or t <= 0:
+            raise ValueError(f"torque_limit must be a finite number > 0 N·m, got {torque_limit!r}")
+        self.torque_limit = t
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        pb.restoreState(self._standing_state, **self._c)
+        noise = self.np_random.uniform(-self.reset_noise, self.reset_noise, len(self._joints))
+        self._set_joints(np.clip(self._init_pose + noise, self.joint_lower, self.joint_upper))
+        pb.performCollisionDetection(**self._c)  # contacts of the new pose, not the last step's
+        self._torques = [0.0] * len(self._joints)
+        self._steps = 0
+        obs, info = self._observe()
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite (no NaN or inf), got {action!r}")
+        a = np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip costs 3x more per call
+        n = len(self._joints)
+        # eq. (7): p_target onto the joint ranges, T_lim onto a share of T_max.
+        target = (self.joint_lower + (a[:n] + 1.0) * 0.5 * (self.joint_upper - self.joint_lower)).tolist()
+        bound = ((a[n:] + 1.0) * 0.5 * self.torque_limit).tolist()
+        self._torques = self._pd_substeps(target, bound)
+        self._steps += 1
+
+        obs, info = self._observe()
+        reward, terms, fell = self._reward(info)
+        info.update(terms)
+        truncated = self._steps >= self.max_steps and not fell
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, fell, truncated, info
+
+    def _pd_substeps(self, target: list[float], bound: list[float]) -> list[float]:
+        """eq. (8): PD torque clipped to +-T_lim_i * T_max, recomputed every physics substep."""
+        robot, joints, kp, kd = self._robot, self._joints, self.kp, self.kd
+        n = len(joints)
+        tau = [0.0] * n
+        for _ in range(self.substeps):
+            states = self._joint_states(robot, joints)
+            for i in range(n):
+                t = kp[i] * (target[i] - states[i][0]) - kd[i] * states[i][1]
+                b = bound[i]
+                tau[i] = b if t > b else (-b if t < -b else t)
+            self._motor(robot, joints, pb.TORQUE_CONTROL, forces=tau)
+            self._step_sim()
+        return tau
+
+    def action_for(self, joint_deg, share) -> np.ndarray:
+        """The action that asks for joint angles `joint_deg` [deg] at torque shares `share` in [0, 1].
+
+        The inverse of the mapping of eq. (7); one value per joint, or a scalar for all.
+        One leg takes (HFE, KFE, APD) and repeats it for both legs in the two-legged robot
+        (HAA 0) when given three values.
+        """
+        n = len(self._joints)
+        q = np.radians(np.asarray(joint_deg, dtype=np.float64))
+        if n == 8 and q.size == 3:
+            q = np.concatenate([[0.0], q, [0.0], q])
+        q = np.broadcast_to(q, (n,))
+        target = 2.0 * (q - self.joint_lower) / (self.joint_upper - self.joint_lower) - 1.0
+        limit = 2.0 * np.broadcast_to(np.asarray(share, dtype=np.float64), (n,)) - 1.0
+        return np.clip(np.concatenate([target, limit]), -1.0, 1.0).astype(np.float32)
+
+    # ------------------------------------------------------------------ observation
+    @staticmethod
+    def _foot_clearance(foot_states) -> float:
+        """Lowest foot-box corner above the ground [m]."""
+        (cx, cy, cz), half = FOOT_BOX["centre"], [x / 2 for x in FOOT_BOX["size"]]
+        lowest = math.inf
+        for s in foot_states:
+            rx, ry, rz = pb.getMatrixFromQuaternion(s[5])[6:9]  # world z of the foot's axes
+            # the lowest corner of a box: centre height minus the half-extents projected on z
+            z = s[4][2] + cx * rx + cy * ry + cz * rz - half[0] * abs(rx) - half[1] * abs(ry) - half[2] * abs(rz)
+            lowest = min(lowest, z)
+        return lowest
+
+    def _observe(self) -> tuple[np.ndarray, dict[str, Any]]:
+        c = self._c
+        states = self._link_states(self._robot, self._state_links, computeLinkVelocity=1, computeForwardKinematics=1)
+        states = list(states)
+        ref = states.pop()
+        if self.legs == 2:  # the floating pelvis is the base (centre of mass at its frame origin)
+            pos, orn = pb.getBasePositionAndOrientation(self._robot, **c)
+            vel, ang = pb.getBaseVelocity(self._robot, **c)
+            states.insert(0, (pos, orn, None, None, pos, orn, vel, ang))
+        # one row per body: centre of mass (0:3), frame origin (3:6), quaternion (6:10),
+        # centre-of-mass velocity (10:13), angular velocity (13:16)
+        s = np.array([st[0] + st[4] + st[5] + st[6] + st[7] for st in states])
+        com, pos, orn, ang = s[:, 0:3], s[:, 3:6], s[:, 6:10], s[:, 13:16]
+        (wx, wy, wz), (rx, ry, rz) = ang.T, (pos - com).T  # frame origin velocity = v_com + w x r
+        vel = s[:, 10:13] + np.stack([wy * rz - wz * ry, wz * rx - wx * rz, wx * ry - wy * rx], 1)
+        rot = np.array(pb.getMatrixFromQuaternion(states[0][5])).reshape(3, 3)  # pelvis -> world
+
+        h = ref[4][2] - self._ref_z0
+        contact = np.zeros(len(states))
+        for cp in self._contacts(self._robot, self._plane):
+            contact[self._contact_slot[cp[3]]] = 1.0
+        n = len(states)
+        rel = np.concatenate([pos[1:] - pos[0], vel]) @ rot  # p, then p_dot, in pelvis axes
+        rel[n:] -= rel[n - 1]  # leg-link velocities relative to the pelvis
+        obs = np.concatenate([
+            (h, 1.0, 0.0, 0.0, math.atan2(rot[1, 0], rot[0, 0])),  # h, d, theta_d
+            contact,  # G
+            rel.ravel(),  # p, then p_dot
+            orn.ravel(), ang.ravel(),  # Theta, Theta_dot
+            self._torques,  # a_t
+        ]).astype(np.float32)  # fmt: skip
+        slot = self._contact_slot
+        info = {
+            "jump_height": h,
+            "foot_clearance": self._foot_clearance([states[slot[f]] for f in self._feet]),
+            "airborne": not contact.any(),
+            "knee_height": min(states[slot[k]][4][2] for k in self._knees),
+            "pelvis_velocity": states[0][6],
+            "pelvis_angular_velocity": states[0][7],
+            "torques": np.array(self._torques),
+            "torque_limit": self.torque_limit,
+        }
+        return obs, info
+
+    # ------------------------------------------------------------------ reward
+    def _reward(self, info: dict[str, Any]) -> tuple[float, dict[str, float], bool]:
+        h = info["jump_height"]
+        v, w = info["pelvis_velocity"], info["pelvis_angular_velocity"]
+        fell = h < self.h_min or info["knee_height"] < self.h_kmin
+        terms = {
+            "reward_height": self._reward_height(h, v[0], v[1]),
+            "reward_angular": self._reward_angular(w),
+            "reward_fall": -self.p_fall if fell else 0.0,  # eq. (6)
+        }
+        return sum(terms.values()), terms, fell
+
+    def _reward_height(self, h: float, vx: float, vy: float) -> float:
+        """eqs. (4), (9): cubic reward above H_stimulus, cubic penalty below H_penalty."""
+        if abs(vx) >= self.v_max or abs(vy) >= self.v_max:
+            return 0.0
+        if h > self.h_stimulus:
+            return self.k_h * (h - self.h_stimulus) ** 3
+        if h < self.h_penalty:
+            return self.k_h * (h - self.h_penalty) ** 3
+        return 0.0
+
+    def _reward_angular(self, w) -> float:
+        """eq. (5): penalise pelvis rotation about every axis."""
+        return -self.k_a * (abs(w[0]) + abs(w[1]) + abs(w[2]))
+
+    # ------------------------------------------------------------------ render
+    def render(self):
+        c = self._c
+        pelvis = self._link_states(self._robot, [self._ref])[0][4]
+        if self.render_mode == "human":
+            pb.resetDebugVisualizerCamera(2.0, 0.0, -10.0, (pelvis[0], pelvis[1], 0.6), **c)
+            time.sleep(self.control_dt)
+            return None
+        if self.render_mode != "rgb_array":
+            return None
+        w, h = self.render_size
+        view = pb.computeViewMatrixFromYawPitchRoll((pelvis[0], 0.0, 0.7), 2.6, 0.0, -5.0, 0.0, 2, **c)
+        proj = pb.computeProjectionMatrixFOV(50.0, w / h, 0.05, 20.0, **c)
+        img = pb.getCameraImage(w, h, view, proj, renderer=pb.ER_TINY_RENDERER, **c)[2]
+        return np.asarray(img, dtype=np.uint8).reshape(h, w, 4)[:, :, :3]
+
+    def close(self) -> None:
+        if getattr(self, "_cid", -1) >= 0:
+            pb.disconnect(**self._c)
+            self._cid = -1
+
+
+def scripted_jump(env: RangerJumpEnv, t: float) -> np.ndarray:
+    """A hand-written open-loop crouch-and-extend jump: the action at time t [s] of an episode.
+
+    Crouch slowly (0-0.4 s) and hold (0.4-0.7 s) at half torque, extend knee and ankle at full
+    torque for 0.2 s (hip at half, so the reaction does not spin the pelvis), then hold the
+    standing pose for landing. At 100 N·m the one-legged robot rises about 1.26 m without
+    turning over; tests and benchmarks use it as a robot that really jumps.
+    """
+    stand, crouch = np.array([10.0, -20.0, 10.0]), np.array([40.0, -80.0, 40.0])
+    if t < 0.4:
+        return env.action_for(stand + (crouch - stand) * t / 0.4, 0.5)
+    if t < 0.7:
+        return env.action_for(crouch, 0.5)
+    if t < 0.9:
+        n = len(env._joints)
+        share = [0.5, 1.0, 1.0] if n == 3 else [1.0, 0.5, 1.0, 1.0] * 2
+        return env.action_for((0.0, 0.0, -30.0), share)
+    return env.action_for(stand, 0.5)
+
+
+for _legs, _id in ((1, "RangerJump1Leg-v0"), (2, "RangerJump2Leg-v0")):
+    if _id not in gym.registry:
+        gym.register(_id, entry_point="ranger_env:RangerJumpEnv", kwargs={"legs": _legs})

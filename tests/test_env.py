@@ -1,0 +1,332 @@
+"""The Ranger Max models and RangerJumpEnv: Table 1, eqs. (2)-(9), seeding, speed-independent checks."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pybullet as pb
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "urdf"))
+
+import build_urdf  # noqa: E402
+
+from ranger_env import RangerJumpEnv, obs_layout, scripted_jump  # noqa: E402
+
+TABLE1_MASS = {"pelvis": 2.0, "hip": 1.0, "thigh": 6.4, "shank": 1.3, "foot": 0.3}
+TABLE1_RANGE_DEG = {"hfe": (-50, 50), "kfe": (-110, 10), "apd": (-50, 50), "left_haa": (-20, 0), "right_haa": (0, 20)}
+
+
+@pytest.fixture(scope="module", params=[1, 2], ids=["one_leg", "two_legs"])
+def env(request):
+    e = RangerJumpEnv(legs=request.param, torque_limit=100.0)
+    yield e
+    e.close()
+
+
+def links_by_name(env):
+    c = {"physicsClientId": env._cid}
+    out = {"pelvis": -1} if env.legs == 2 else {}
+    for j in range(pb.getNumJoints(env._robot, **c)):
+        info = pb.getJointInfo(env._robot, j, **c)
+        out[info[12].decode()] = j
+    return out
+
+
+def base_name(name: str) -> str:
+    return name.split("_", 1)[1] if name.startswith(("left_", "right_")) else name
+
+
+# ---------------------------------------------------------------- the models (Table 1)
+def test_masses_match_table1(env):
+    c = {"physicsClientId": env._cid}
+    total = 0.0
+    for name, link in links_by_name(env).items():
+        mass = pb.getDynamicsInfo(env._robot, link, **c)[0]
+        total += mass
+        if base_name(name) in TABLE1_MASS:
+            assert mass == pytest.approx(TABLE1_MASS[base_name(name)]), name
+        else:
+            assert mass == 0.0, f"{name} is a dummy/marker link and must be massless"
+    assert total == pytest.approx(11.0 if env.legs == 1 else 20.0)
+
+
+def test_inertia_is_read_from_the_file(env):
+    c = {"physicsClientId": env._cid}
+    thigh = links_by_name(env)["thigh" if env.legs == 1 else "left_thigh"]
+    expected = build_urdf.THIGH.inertia()
+    assert pb.getDynamicsInfo(env._robot, thigh, **c)[2] == pytest.approx(expected, rel=1e-4)
+
+
+def test_segment_lengths_match_table1(env):
+    c = {"physicsClientId": env._cid}
+    links = links_by_name(env)
+    prefix = "" if env.legs == 1 else "left_"
+    # each link frame sits at its proximal joint: consecutive frames are one segment apart
+    chain = [links[prefix + n] for n in ("hip", "thigh", "shank", "foot")]
+    frames = [np.array(s[4]) for s in pb.getLinkStates(env._robot, chain, computeForwardKinematics=1, **c)]
+    for (name, length), a, b in zip((("hip", 0.10), ("thigh", 0.40), ("shank", 0.35)), frames, frames[1:]):
+        assert np.linalg.norm(b - a) == pytest.approx(length), name
+    pelvis_box = pb.getCollisionShapeData(env._robot, links["pelvis"], **c)[0][3]
+    assert pelvis_box[1] == pytest.approx(0.24)  # w1
+
+
+def test_joint_ranges_match_table1(env):
+    c = {"physicsClientId": env._cid}
+    for j in env._joints:
+        info = pb.getJointInfo(env._robot, j, **c)
+        name = info[1].decode()
+        key = name if name in TABLE1_RANGE_DEG else base_name(name)
+        lo, hi = TABLE1_RANGE_DEG[key]
+        assert (math.degrees(info[8]), math.degrees(info[9])) == pytest.approx((lo, hi)), name
+
+
+def test_committed_urdfs_match_their_generator():
+    for fname, build in build_urdf.MODELS.items():
+        assert (ROOT / "urdf" / fname).read_text() == build(), f"run python urdf/build_urdf.py ({fname} is stale)"
+
+
+# ---------------------------------------------------------------- the gymnasium API
+@pytest.mark.filterwarnings("ignore:.*Box observation space m:UserWarning")
+def test_check_env_passes(env):
+    check_env(env, skip_render_check=True)
+
+
+def test_registered_ids():
+    import ranger_env  # noqa: F401  (registers the ids)
+
+    for env_id, dim in (("RangerJump1Leg-v0", 75), ("RangerJump2Leg-v0", 136)):
+        e = gym.make(env_id, torque_limit=80.0)
+        assert e.observation_space.shape == (dim,)
+        assert e.unwrapped.torque_limit == 80.0
+        e.close()
+
+
+def test_observation_layout(env):
+    layout = obs_layout(env.legs)
+    dim = 136 if env.legs == 2 else 75
+    assert env.observation_space.shape == (dim,)
+    assert layout["a"].stop == dim
+    assert env.action_space.shape == ((16,) if env.legs == 2 else (6,))
+    obs, _ = env.reset(seed=3)
+    for _ in range(5):
+        obs, *_ = env.step(env.action_for((10, -20, 10), 0.8))
+    n_bodies = 9 if env.legs == 2 else 5
+    assert obs[layout["d"]].tolist() == [1.0, 0.0, 0.0]
+    assert obs[layout["G"]].shape == (n_bodies,)
+    assert set(obs[layout["G"]].tolist()) <= {0.0, 1.0}
+    assert obs[layout["G"]][-1] == 1.0  # the (last) foot stands on the ground
+    quats = obs[layout["Theta"]].reshape(n_bodies, 4)
+    np.testing.assert_allclose(np.linalg.norm(quats, axis=1), 1.0, atol=1e-5)
+    p = obs[layout["p"]].reshape(n_bodies - 1, 3)  # rows: hip, thigh, shank, foot (left leg first)
+    assert np.linalg.norm(p[1] - p[0]) == pytest.approx(0.10, abs=1e-4)  # l1
+    assert np.linalg.norm(p[2] - p[1]) == pytest.approx(0.40, abs=1e-4)  # l2
+
+
+def test_render_rgb_array_headless():
+    e = RangerJumpEnv(legs=1, render_mode="rgb_array", render_size=(64, 48))
+    e.reset(seed=0)
+    img = e.render()
+    e.close()
+    assert img.shape == (48, 64, 3) and img.dtype == np.uint8
+    assert img.std() > 1.0  # not a blank frame
+
+
+# ---------------------------------------------------------------- control, eq. (8)
+def record_torques(env):
+    """Wrap the env's motor call so every substep's commanded torques are kept."""
+    sent = []
+    motor = env._motor
+
+    def spy(body, joints, mode, forces):
+        sent.append(list(forces))
+        return motor(body, joints, mode, forces=forces)
+
+    env._motor = spy
+    return sent
+
+
+@pytest.mark.parametrize("legs", [1, 2])
+def test_torque_never_exceeds_limit(legs):
+    env = RangerJumpEnv(legs=legs, torque_limit=60.0)
+    sent = record_torques(env)
+    rng = np.random.default_rng(0)
+    n = len(env._joints)
+    env.reset(seed=0)
+    hit_limit = False
+    for k in range(300):
+        if k % 3 == 0:
+            action = rng.uniform(-1, 1, 2 * n)
+        elif k % 3 == 1:
+            action = rng.choice([-1.0, 1.0], 2 * n) * 5.0  # extreme, beyond the box: clipped
+        else:
+            action = np.ones(2 * n)
+        start = len(sent)
+        _, _, term, trunc, info = env.step(action)
+        share = (np.clip(action[n:], -1, 1) + 1) / 2
+        torques = np.array(sent[start:])
+        assert torques.shape == (env.substeps, n)
+        assert np.all(np.abs(torques) <= share * 60.0 + 1e-9)
+        hit_limit |= bool(np.any(np.isclose(np.abs(torques), 60.0)))
+        np.testing.assert_array_equal(info["torques"], torques[-1])
+        if term or trunc:
+            env.reset()
+    assert hit_limit, "the test never drove a joint to its limit"
+    env.close()
+
+
+def test_limit_change_takes_effect_next_step():
+    env = RangerJumpEnv(legs=1, torque_limit=100.0)
+    sent = record_torques(env)
+    env.reset(seed=0)
+    far = env.action_for((-50, 10, -50), 1.0)  # targets far from the pose: saturates every joint
+    env.step(far)
+    assert np.max(np.abs(sent[0])) == pytest.approx(100.0)
+    env.set_torque_limit(20.0)
+    start = len(sent)
+    _, _, _, _, info = env.step(far)
+    after = np.abs(np.array(sent[start:]))
+    assert after.max() == pytest.approx(20.0)
+    assert info["torque_limit"] == 20.0
+    env.close()
+
+
+# ---------------------------------------------------------------- rewards and episode end
+def test_reward_terms_in_info_sum_to_reward(env):
+    env.reset(seed=1)
+    for t in range(40):
+        _, reward, term, _, info = env.step(scripted_jump(env, t * env.control_dt))
+        parts = info["reward_height"] + info["reward_angular"] + info["reward_fall"]
+        assert reward == pytest.approx(parts)
+        if term:
+            break
+
+
+def test_height_reward_is_cubic():
+    env = RangerJumpEnv(legs=1, k_h=10.0, h_stimulus=0.1, h_penalty=-0.2, v_max=1.0)
+    assert env._reward_height(0.5, 0.0, 0.0) == pytest.approx(10 * 0.4**3)
+    assert env._reward_height(0.0, 0.0, 0.0) == 0.0
+    assert env._reward_height(-0.3, 0.0, 0.0) == pytest.approx(10 * (-0.1) ** 3)
+    assert env._reward_height(0.5, 1.5, 0.0) == 0.0  # too fast horizontally: withheld
+    assert env._reward_height(0.5, 0.0, -1.5) == 0.0
+    assert env._reward_angular((1.0, -2.0, 0.5)) == pytest.approx(-0.05 * 3.5)
+    env.close()
+
+
+def test_limp_robot_falls_and_is_penalised():
+    env = RangerJumpEnv(legs=1, p_fall=7.0)
+    env.reset(seed=0)
+    limp = env.action_for((10, -20, 10), 0.0)
+    for _ in range(200):
+        _, reward, term, trunc, info = env.step(limp)
+        if term:
+            break
+    assert term and not trunc
+    assert info["reward_fall"] == -7.0
+    env.close()
+
+
+def test_time_limit_truncates_not_terminates():
+    env = RangerJumpEnv(legs=1, torque_limit=100.0, max_episode_seconds=0.2)
+    env.reset(seed=0)
+    hold = env.action_for((10, -20, 10), 1.0)
+    flags = [env.step(hold)[2:4] for _ in range(10)]
+    assert flags[-1] == (False, True)
+    assert all(f == (False, False) for f in flags[:-1])
+    env.close()
+
+
+# ---------------------------------------------------------------- jumping, seeding, accuracy
+def open_loop_jump(legs: int, torque_limit: float, **kwargs) -> dict[str, float]:
+    env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **kwargs)
+    env.reset(seed=0)
+    best = {"jump_height": -math.inf, "foot_clearance": -math.inf}
+    for k in range(int(1.6 / env.control_dt)):
+        _, _, term, _, info = env.step(scripted_jump(env, k * env.control_dt))
+        for key in best:
+            best[key] = max(best[key], info[key])
+        if term:
+            break
+    env.close()
+    return best
+
+
+def test_open_loop_jump_leaves_ground_with_100nm_not_5nm():
+    assert open_loop_jump(1, 100.0)["foot_clearance"] > 0.05
+    assert open_loop_jump(1, 5.0)["foot_clearance"] < 0.05
+
+
+def test_halving_the_timestep_changes_jump_height_by_under_5_percent():
+    # A clean jump (no tumbling): the apex then depends on the push-off, not on chaos in flight.
+    coarse = open_loop_jump(1, 100.0)["jump_height"]
+    fine = open_loop_jump(1, 100.0, physics_hz=1000)["jump_height"]
+    assert coarse > 0.5
+    assert abs(coarse - fine) / fine < 0.05
+
+
+@pytest.mark.parametrize("legs", [1, 2])
+def test_same_seed_same_trajectory(legs):
+    def rollout(seed):
+        env = RangerJumpEnv(legs=legs, torque_limit=80.0)
+        rng = np.random.default_rng(42)
+        obs, _ = env.reset(seed=seed)
+        out = [obs]
+        for _ in range(60):
+            obs, *_ = env.step(rng.uniform(-1, 1, env.action_space.shape))
+            out.append(obs)
+        env.close()
+        return np.array(out)
+
+    a, b = rollout(7), rollout(7)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, rollout(8))
+
+
+def test_reset_restores_the_same_start():
+    env = RangerJumpEnv(legs=2)
+    first, _ = env.reset(seed=5)
+    for _ in range(30):
+        env.step(env.action_space.sample())
+    again, _ = env.reset(seed=5)
+    np.testing.assert_array_equal(first, again)
+    env.close()
+
+
+# ---------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"legs": 3}, "legs must be 1 or 2"),
+        ({"torque_limit": 0.0}, "torque_limit must be"),
+        ({"torque_limit": -5.0}, "torque_limit must be"),
+        ({"torque_limit": float("nan")}, "torque_limit must be"),
+        ({"render_mode": "video"}, "render_mode must be"),
+        ({"physics_hz": 500, "control_hz": 60}, "multiple of control_hz"),
+        ({"init_pose_deg": (10, 30, 10)}, "outside the joint ranges"),
+    ],
+)
+def test_bad_constructor_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        RangerJumpEnv(**kwargs)
+
+
+def test_bad_actions_and_limits():
+    env = RangerJumpEnv(legs=1)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must have shape \(6,\)"):
+        env.step(np.zeros(16))
+    for bad in (np.nan, np.inf, -np.inf):
+        a = np.zeros(6)
+        a[2] = bad
+        with pytest.raises(ValueError, match="action must be finite"):
+            env.step(a)
+    with pytest.raises(ValueError, match="torque_limit must be"):
+        env.set_torque_limit(0)
+    env.close()
