@@ -175,7 +175,12 @@ def parse_env_kwargs(text: str) -> dict[str, Any]:
         raise UsageError(f"--env-kwargs must be a JSON object, e.g. '{{\"k_h\": 50}}': {e}") from None
     if not isinstance(kwargs, dict):
         raise UsageError(f"--env-kwargs must be a JSON object, got {text!r}")
-    allowed = set(inspect.signature(RangerJumpEnv.__init__).parameters) - {"self", "legs", "torque_limit", "render_mode"}
+    allowed = set(inspect.signature(RangerJumpEnv.__init__).parameters) - {
+        "self",
+        "legs",
+        "torque_limit",
+        "render_mode",
+    }
     unknown = sorted(set(kwargs) - allowed)
     if unknown:
         raise UsageError(f"--env-kwargs: unknown argument(s) {unknown}; allowed: {sorted(allowed)}")
@@ -186,19 +191,21 @@ def parse_env_kwargs(text: str) -> dict[str, Any]:
 class EpisodeStats:
     """Running sums of one env's episode, reported when it ends."""
 
+    TERMS = ("reward_height", "reward_angular", "reward_fall")
+
     def __init__(self) -> None:
         self.clear()
 
     def clear(self) -> None:
         self.ret, self.length, self.max_height = 0.0, 0, -math.inf
-        self.terms = {"reward_height": 0.0, "reward_angular": 0.0, "reward_fall": 0.0}
+        self.terms = dict.fromkeys(self.TERMS, 0.0)
 
     def add(self, reward: float, info: dict[str, Any]) -> None:
         self.ret += reward
         self.length += 1
         self.max_height = max(self.max_height, info["jump_height"])
         for k in self.terms:
-            self.terms[k] += info[k]
+            self.terms[k] += info.get(k, 0.0)
 
     def summary(self) -> dict[str, float]:
         return {"return": self.ret, "length": self.length, "max_height": self.max_height, **self.terms}
@@ -207,8 +214,8 @@ class EpisodeStats:
 class EnvGroup:
     """Several envs stepped one after another, with auto-reset; runs in a worker or in-process."""
 
-    def __init__(self, legs: int, torque_limit: float, env_kwargs: dict[str, Any], seeds: list[int]) -> None:
-        self.envs = [RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_kwargs) for _ in seeds]
+    def __init__(self, make_env, legs: int, torque_limit: float, env_kwargs: dict[str, Any], seeds: list[int]) -> None:
+        self.envs = [make_env(legs=legs, torque_limit=torque_limit, **env_kwargs) for _ in seeds]
         self.seeds = seeds
         self.stats = [EpisodeStats() for _ in seeds]
 
@@ -222,12 +229,11 @@ class EnvGroup:
         obs = np.empty((k, self.envs[0].observation_space.shape[0]), np.float32)
         final_obs = np.zeros_like(obs)
         rew, term, trunc = np.zeros(k), np.zeros(k, bool), np.zeros(k, bool)
-        terms, height = np.zeros((k, 3)), np.zeros(k)
+        height = np.zeros(k)
         episodes = []
         for i, (env, a) in enumerate(zip(self.envs, actions)):
             o, r, te, tr, info = env.step(a)
             rew[i], term[i], trunc[i], height[i] = r, te, tr, info["jump_height"]
-            terms[i] = info["reward_height"], info["reward_angular"], info["reward_fall"]
             self.stats[i].add(r, info)
             if te or tr:
                 final_obs[i] = o
@@ -235,7 +241,7 @@ class EnvGroup:
                 self.stats[i].clear()
                 o, _ = env.reset()
             obs[i] = o
-        return obs, rew, term, trunc, final_obs, terms, height, episodes
+        return obs, rew, term, trunc, final_obs, height, episodes
 
     def set_torque_limit(self, t: float) -> list[float]:
         for env in self.envs:
@@ -247,9 +253,9 @@ class EnvGroup:
             env.close()
 
 
-def _worker(conn, legs: int, torque_limit: float, env_kwargs: dict[str, Any], seeds: list[int]) -> None:
+def _worker(conn, make_env, legs: int, torque_limit: float, env_kwargs: dict[str, Any], seeds: list[int]) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is handled by the trainer, which then closes us
-    group = EnvGroup(legs, torque_limit, env_kwargs, seeds)
+    group = EnvGroup(make_env, legs, torque_limit, env_kwargs, seeds)
     try:
         while True:
             cmd, data = conn.recv()
@@ -266,22 +272,24 @@ class VecEnv:
     """num_envs RangerJumpEnvs split over worker processes, several per worker (PYBULLET.md: one env
     per worker loses a third of the throughput to pipe round trips). num_workers=0: in-process."""
 
-    def __init__(self, num_envs: int, num_workers: int, legs: int, torque_limit: float, env_kwargs, seed: int):
+    def __init__(self, num_envs: int, num_workers: int, legs: int, torque_limit: float, env_kwargs, seed: int,
+                 make_env=RangerJumpEnv):  # fmt: skip
         seeds = [seed + i for i in range(num_envs)]
-        probe = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_kwargs)
+        probe = make_env(legs=legs, torque_limit=torque_limit, **env_kwargs)
         self.single_observation_space, self.single_action_space = probe.observation_space, probe.action_space
         self.control_dt = probe.control_dt
         probe.close()
         self.num_envs = num_envs
         if num_workers == 0:
-            self.groups, self.conns = [EnvGroup(legs, torque_limit, env_kwargs, seeds)], []
+            self.groups, self.conns = [EnvGroup(make_env, legs, torque_limit, env_kwargs, seeds)], []
             return
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
         chunks = np.array_split(np.array(seeds), num_workers)
         self.groups, self.conns, self.procs = [], [], []
         for chunk in chunks:
             parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_worker, args=(child, legs, torque_limit, env_kwargs, chunk.tolist()), daemon=True)
+            proc = ctx.Process(target=_worker, args=(child, make_env, legs, torque_limit, env_kwargs, chunk.tolist()),
+                               daemon=True)  # fmt: skip
             proc.start()
             child.close()
             self.conns.append(parent)
@@ -304,8 +312,8 @@ class VecEnv:
     def step(self, actions: np.ndarray):
         parts = [actions] if not self.conns else np.split(actions, self.splits)
         out = self._call("step", [(p,) for p in parts])
-        arrays = [np.concatenate([o[k] for o in out]) for k in range(7)]
-        episodes = [e for o in out for e in o[7]]
+        arrays = [np.concatenate([o[k] for o in out]) for k in range(6)]
+        episodes = [e for o in out for e in o[6]]
         return (*arrays, episodes)
 
     def set_torque_limit(self, t: float) -> list[float]:
@@ -439,14 +447,15 @@ MIN_FLIGHT_SECONDS = 0.06  # a flight shorter than this (3 control steps) is con
 
 
 def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, Any], seed: int = 0,
-              render_mode: str | None = None, frames: list | None = None) -> dict[str, float]:  # fmt: skip
+              render_mode: str | None = None, frames: list | None = None,
+              make_env=RangerJumpEnv) -> dict[str, float]:  # fmt: skip
     """Roll out the mean action for `seconds` at T_A; the paper's figure is max_jump_height.
 
     A jump is a flight (no body on the ground) of at least MIN_FLIGHT_SECONDS that ends in a
     landing, not in a fall. `frames` (a list) collects rendered images when given.
     """
-    env = RangerJumpEnv(legs=legs, torque_limit=t_a, render_mode=render_mode,
-                        **{**env_kwargs, "max_episode_seconds": seconds})  # fmt: skip
+    env = make_env(legs=legs, torque_limit=t_a, render_mode=render_mode,
+                   **{**env_kwargs, "max_episode_seconds": seconds})  # fmt: skip
     obs, info = env.reset(seed=seed)
     max_h, max_clear, airtime, flights, flight, fell = 0.0, info["foot_clearance"], 0.0, 0, 0.0, False
     for _ in range(env.max_steps):
@@ -475,11 +484,12 @@ def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, 
 TRAIN_COLUMNS = [
     "global_step", "iteration", "stage", "torque_limit", "wall_time", "sps", "episodic_return", "episodic_length",
     "jump_height_mean", "jump_height_max", "reward_height", "reward_angular", "reward_fall", "learning_rate",
-    "value_loss", "policy_loss", "entropy", "approx_kl", "clip_frac", "explained_variance",
+    "value_loss", "policy_loss", "entropy", "approx_kl", "clip_frac", "explained_variance", "rollout_sps",
+    "update_seconds",
 ]  # fmt: skip
 EVAL_COLUMNS = ["global_step", "stage", "torque_limit", "max_jump_height", "max_foot_clearance", "airtime",
                 "num_jumps", "fell", "checkpoint"]  # fmt: skip
-WALL_CLOCK_COLUMNS = {"wall_time", "sps"}
+WALL_CLOCK_COLUMNS = {"wall_time", "sps", "rollout_sps", "update_seconds"}
 
 
 class CsvLog:
@@ -533,7 +543,7 @@ def run_config(args: Args, env_kwargs: dict[str, Any]) -> dict[str, Any]:
     cfg.update(
         run_name=args.run_name, env_kwargs=env_kwargs, curriculum=args.curriculum,
         command="python " + " ".join(sys.argv), git_commit=git_commit(),
-        versions={"python": platform.python_version(), "torch": torch.__version__, "numpy": np.__version__,
+        versions={"python": platform.python_version(), "torch": str(torch.__version__), "numpy": np.__version__,
                   "gymnasium": gym.__version__, "pybullet": pybullet.getAPIVersion()},
         machine=f"{platform.machine()} {os.cpu_count()} cpus",
     )  # fmt: skip
@@ -565,7 +575,8 @@ class StopFlag:
         print("\nstopping: finishing this iteration, then writing a checkpoint (Ctrl-C again to abort)", flush=True)
 
 
-def train(args: Args) -> Path:
+def train(args: Args, make_env=RangerJumpEnv) -> Path:
+    """Run PPO; `make_env` (RangerJumpEnv's signature) lets the tests train on a task whose answer is known."""
     env_kwargs = check_args(args)
     args.batch_size = args.num_envs * args.num_steps
     args.minibatch_size = args.batch_size // args.num_minibatches
@@ -598,11 +609,15 @@ def train(args: Args) -> Path:
     stage = 1
     global_step, first_iteration = 0, 1
     if start_ckpt is not None:
-        global_step, first_iteration, stage = start_ckpt["global_step"], start_ckpt["iteration"] + 1, start_ckpt["stage"]
+        global_step, first_iteration, stage = (
+            start_ckpt["global_step"],
+            start_ckpt["iteration"] + 1,
+            start_ckpt["stage"],
+        )
     limit = t_e if stage == 1 else args.t_a
     # A resumed run reseeds its envs: their mid-episode states are not in the checkpoint.
     env_seed = args.seed * 1000 + (first_iteration - 1) * args.num_envs
-    envs = VecEnv(args.num_envs, args.num_workers, args.legs, limit, env_kwargs, env_seed)
+    envs = VecEnv(args.num_envs, args.num_workers, args.legs, limit, env_kwargs, env_seed, make_env)
     obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
 
     agent = Agent(obs_dim, act_dim, args.hidden, args.init_log_std)
@@ -616,8 +631,13 @@ def train(args: Args) -> Path:
 
     config = run_config(args, env_kwargs)
     if start_ckpt is not None:  # keep the run's own config; note the resume
-        config = {**start_ckpt["config"], "resumed": [*start_ckpt["config"].get("resumed", []),
-                  {"global_step": global_step, "command": config["command"], "git_commit": config["git_commit"]}]}
+        config = {
+            **start_ckpt["config"],
+            "resumed": [
+                *start_ckpt["config"].get("resumed", []),
+                {"global_step": global_step, "command": config["command"], "git_commit": config["git_commit"]},
+            ],
+        }
     with open(run_dir / "config.json.tmp", "w") as f:
         json.dump(config, f, indent=2)
     os.replace(run_dir / "config.json.tmp", run_dir / "config.json")
@@ -637,7 +657,8 @@ def train(args: Args) -> Path:
                  "torch_rng": torch.get_rng_state()}  # fmt: skip
         save_checkpoint(ckpt_dir / name, state)
         agent.eval()
-        result = jump_test(policy_of(agent), args.legs, args.t_a, args.eval_seconds, env_kwargs, seed=args.seed)
+        result = jump_test(policy_of(agent), args.legs, args.t_a, args.eval_seconds, env_kwargs, seed=args.seed,
+                           make_env=make_env)  # fmt: skip
         agent.train()
         eval_log.write({"global_step": global_step, "stage": stage, "torque_limit": args.t_a, **result,
                         "checkpoint": name})  # fmt: skip
@@ -662,10 +683,10 @@ def train(args: Args) -> Path:
     disc_return = np.zeros(args.num_envs)
     if start_ckpt is None:
         checkpoint_and_test(0)
-    print(f"run {run_dir}: {args.legs} leg(s), "
-          + (f"curriculum {t_e:g} -> {args.t_a:g} N·m at {args.curriculum_steps:,} steps" if args.curriculum
-             else f"plain training at {args.t_a:g} N·m")
-          + f", {args.total_timesteps:,} steps, {args.num_envs} envs in {args.num_workers} workers", flush=True)  # fmt: skip
+    what = (f"curriculum {t_e:g} -> {args.t_a:g} N·m at {args.curriculum_steps:,} steps" if args.curriculum
+            else f"plain training at {args.t_a:g} N·m")  # fmt: skip
+    print(f"run {run_dir}: {args.legs} leg(s), {what}, {args.total_timesteps:,} steps, "
+          f"{args.num_envs} envs in {args.num_workers} workers", flush=True)  # fmt: skip
     start_time, start_step = time.time(), global_step
     next_save = (global_step // args.save_every + 1) * args.save_every
     tty = sys.stdout.isatty()
@@ -674,7 +695,8 @@ def train(args: Args) -> Path:
         for iteration in range(first_iteration, args.num_iterations + 1):
             if args.anneal_lr:
                 optimizer.param_groups[0]["lr"] = (1.0 - (iteration - 1) / args.num_iterations) * args.learning_rate
-            episodes, heights, terms = [], [], []
+            episodes, heights = [], []
+            rollout_start = time.time()
             for step in range(args.num_steps):
                 # eq. (8) curriculum: from this step on every env runs at T_A
                 if stage == 1 and args.curriculum and global_step >= args.curriculum_steps:
@@ -689,7 +711,7 @@ def train(args: Args) -> Path:
                 with torch.no_grad():
                     action, logprob, _, value = agent.get_action_and_value(obs_buf[step])
                 values[step], actions[step], logprobs[step] = value.flatten(), action, logprob
-                o, r, term, trunc, final_o, step_terms, height, eps = envs.step(action.numpy())
+                o, r, term, trunc, final_o, height, eps = envs.step(action.numpy())
                 if args.norm_reward:
                     disc_return = disc_return * args.gamma + r
                     ret_rms.update(torch.as_tensor(disc_return))
@@ -704,8 +726,8 @@ def train(args: Args) -> Path:
                 next_obs_raw, next_done = torch.as_tensor(o), torch.as_tensor(term | trunc, dtype=torch.float32)
                 episodes += eps
                 heights.append(height)
-                terms.append(step_terms)
 
+            update_start = time.time()
             # GAE
             with torch.no_grad():
                 next_value = agent.get_value(agent.normalize(next_obs_raw)).reshape(1, -1)
@@ -742,7 +764,9 @@ def train(args: Args) -> Path:
                     newvalue = newvalue.view(-1)
                     if args.clip_vloss:
                         v_clipped = b_values[mb] + (newvalue - b_values[mb]).clamp(-args.clip_coef, args.clip_coef)
-                        v_loss = 0.5 * torch.max((newvalue - b_returns[mb]) ** 2, (v_clipped - b_returns[mb]) ** 2).mean()
+                        v_loss = (
+                            0.5 * torch.max((newvalue - b_returns[mb]) ** 2, (v_clipped - b_returns[mb]) ** 2).mean()
+                        )
                     else:
                         v_loss = 0.5 * ((newvalue - b_returns[mb]) ** 2).mean()
                     entropy_loss = entropy.mean()
@@ -756,23 +780,25 @@ def train(args: Args) -> Path:
             # the normaliser moves after the update, so rollout and update saw the same inputs
             agent.obs_rms.update(raw_obs_buf.reshape(-1, obs_dim))
 
+            update_seconds = time.time() - update_start
             y_pred, y_true = b_values.numpy(), b_returns.numpy()
             var_y = np.var(y_true)
             explained_var = np.nan if var_y == 0 else 1 - np.var(y_true - y_pred) / var_y
             elapsed = time.time() - start_time
             sps = (global_step - start_step) / max(elapsed, 1e-9)
-            heights_arr, terms_arr = np.array(heights), np.array(terms)
+            heights_arr = np.array(heights)
             row = {
                 "global_step": global_step, "iteration": iteration, "stage": stage, "torque_limit": limit,
                 "wall_time": round(elapsed, 2), "sps": round(sps, 1),
                 "episodic_return": mean_or_none([e["return"] for e in episodes]),
                 "episodic_length": mean_or_none([e["length"] for e in episodes]),
                 "jump_height_mean": float(heights_arr.mean()), "jump_height_max": float(heights_arr.max()),
-                "reward_height": float(terms_arr[..., 0].mean()), "reward_angular": float(terms_arr[..., 1].mean()),
-                "reward_fall": float(terms_arr[..., 2].mean()),
+                **{k: mean_or_none([e[k] for e in episodes]) for k in EpisodeStats.TERMS},
                 "learning_rate": optimizer.param_groups[0]["lr"], "value_loss": v_loss.item(),
                 "policy_loss": pg_loss.item(), "entropy": entropy_loss.item(), "approx_kl": approx_kl.item(),
                 "clip_frac": float(np.mean(clipfracs)), "explained_variance": float(explained_var),
+                "rollout_sps": round(args.batch_size / (update_start - rollout_start), 1),
+                "update_seconds": round(update_seconds, 3),
             }  # fmt: skip
             train_log.write(row)
             if writer:

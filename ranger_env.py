@@ -7,6 +7,8 @@ and `RangerJump2Leg-v0` (3-D, 8 joints). The class docstring is the spec.
 from __future__ import annotations
 
 import math
+import os
+import sys
 import time
 from functools import partial
 from pathlib import Path
@@ -14,8 +16,30 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import pybullet as pb
-import pybullet_data
+
+
+def _import_pybullet_quietly():
+    """pybullet prints its build time on stderr when imported; keep a user's stderr for real errors."""
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):  # no real stderr (e.g. captured): nothing to hide
+        import pybullet
+
+        return pybullet
+    sys.stderr.flush()
+    saved, devnull = os.dup(fd), os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, fd)
+        import pybullet
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+        os.close(devnull)
+    return pybullet
+
+
+pb = _import_pybullet_quietly()
+import pybullet_data  # noqa: E402
 
 URDF_DIR = Path(__file__).resolve().parent / "urdf"
 

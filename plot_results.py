@@ -1,0 +1,821 @@
+"""Plot the jump-height curves of paper Fig. 6 and per-run training curves from the CSV logs.
+
+    python plot_results.py results/                    # every figure, into results/figures/
+    python plot_results.py results/ --out paper_figs   # somewhere else
+    python plot_results.py filmstrip CHECKPOINT --out strip.png --gif jump.gif --frames 8
+
+Input: `FOLDER` is one run folder, or a folder whose children (or grandchildren) are run folders.
+A run folder holds `config.json` (at least "legs" and "t_a"; also "t_e", "curriculum_steps",
+"seed", "run_name", "git_commit"), `train.csv` (one row per PPO iteration) and `eval.csv` (one row
+per checkpoint's 30-second jump test at T_A). Either CSV may be missing, header-only, or still
+being written: a last line without its newline is a partial row and is dropped, as is any row
+with the wrong number of fields; empty cells (no episode finished that iteration) read as NaN.
+
+Output, PNG and PDF each:
+- `fig6a_one_leg_torque_limits`: max jump height vs steps, one leg, one line per torque limit.
+- `fig6b_one_leg_curriculum`: one leg, curriculum runs vs plain training at the same T_A.
+- `fig6c_two_leg_curriculum`: the same for two legs.
+- `train_<run_name>`: training curves of one run (return, jump height, reward terms, T_max).
+
+Seeds: runs sharing (legs, T_E, T_A, stage-1 steps) form one experiment, drawn as the mean over
+seeds with a shaded band (min-max by default, `--band std` for mean +- 1 sample std). Seeds whose
+checkpoint steps differ are linearly interpolated onto the union of their steps, restricted to the
+range every seed covers, so each point averages all n seeds and nothing is extrapolated.
+
+The filmstrip subcommand replays a checkpoint for one jump test, finds the flight with the highest
+apex, and tiles frames from just before take-off to just after landing (paper Fig. 5 and 7).
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib
+import json
+import math
+import pickle
+import re
+import sys
+from collections.abc import Callable, Container, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any, Literal, NamedTuple
+
+import matplotlib
+import numpy as np
+import tyro
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from PIL import Image, ImageDraw, ImageFont
+
+CONFIG_FILE, TRAIN_FILE, EVAL_FILE = "config.json", "train.csv", "eval.csv"
+FIGURE_FORMATS = ("png", "pdf")
+# Pixel sizes of the saved PNGs (width, height) and their dpi; the PDFs have the same inch size.
+FIG6_PIXELS, FIG6_DPI = (960, 660), 150
+TRAIN_PIXELS, TRAIN_DPI = (1500, 840), 100
+FOOTER_HEIGHT = 0.045  # fraction of the figure kept free at the bottom for the footer text
+STYLE = {
+    "font.size": 11,
+    "axes.titlesize": 12,
+    "axes.labelsize": 11,
+    "legend.fontsize": 9.5,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "lines.linewidth": 1.8,
+}
+STEPS_LABEL = "training steps [million]"
+BAND_TEXT = {"minmax": "shaded: min–max over seeds", "std": "shaded: mean ± 1 std over seeds"}
+
+Table = dict[str, np.ndarray]
+
+
+class InputError(Exception):
+    """Bad input the user can fix; reported as one line, exit code 2."""
+
+
+def note(message: str) -> None:
+    """One line about input that was skipped, on stderr."""
+    print(message, file=sys.stderr)
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading the logs
+# ---------------------------------------------------------------------------------------------
+
+
+def _to_float(cell: str) -> float:
+    try:
+        return float(cell)
+    except ValueError:  # "" when no episode finished; anything unreadable is missing too
+        return math.nan
+
+
+def read_csv_table(path: Path) -> Table:
+    """Read a numeric CSV log into float arrays by column name, rows sorted by global_step.
+
+    A missing file gives an empty table. Non-numeric cells become NaN, rows without a
+    global_step are dropped, and so is a partial last row of a file that is still being written.
+    """
+    if not path.is_file():
+        return {}
+    lines = path.read_text(encoding="utf-8", errors="replace").splitlines(keepends=True)
+    if lines and not lines[-1].endswith(("\n", "\r")):
+        lines.pop()  # csv.writer ends every row with a newline: this one is cut off mid-write
+    try:
+        rows = list(csv.reader(lines))
+    except csv.Error as error:
+        note(f"skipping {path}: not a CSV file ({error})")
+        return {}
+    if not rows:
+        return {}
+    header = [name.strip() for name in rows[0]]
+    body = [row for row in rows[1:] if len(row) == len(header)]
+    table = {name: np.array([_to_float(row[j]) for row in body], dtype=float) for j, name in enumerate(header)}
+    if "global_step" not in table:
+        note(f"skipping {path}: no global_step column")
+        return {}
+    steps = table["global_step"]
+    keep = np.flatnonzero(np.isfinite(steps))
+    order = keep[np.argsort(steps[keep], kind="stable")]
+    return {name: values[order] for name, values in table.items()}
+
+
+def table_length(table: Table) -> int:
+    return len(table["global_step"]) if "global_step" in table else 0
+
+
+def column(table: Table, name: str) -> np.ndarray:
+    """A column, or all-NaN when the log lacks it."""
+    return table.get(name, np.full(table_length(table), math.nan))
+
+
+@dataclass
+class Run:
+    """One training run: its settings from config.json and its two logs."""
+
+    folder: Path
+    legs: int
+    t_a: float  # N·m, the final limit (and the only one in plain training)
+    t_e: float | None  # N·m, stage-1 limit; None for plain training
+    curriculum_steps: int  # steps of stage 1; 0 for plain training
+    seed: int | None
+    name: str
+    commit: str
+    train: Table = field(repr=False)
+    eval: Table = field(repr=False)
+
+    @property
+    def experiment(self) -> Experiment:
+        return Experiment(self.legs, self.t_e, self.t_a, self.curriculum_steps)
+
+
+def _number(config: dict[str, Any], key: str) -> float:
+    value = config.get(key)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise InputError(f"{key} must be a number, got {value!r}")
+    return float(value)
+
+
+def load_run(folder: Path) -> Run:
+    """Read one run folder; raises InputError when its config.json is unusable."""
+    try:
+        config = json.loads((folder / CONFIG_FILE).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise InputError(f"unreadable {CONFIG_FILE} ({error})") from None
+    if not isinstance(config, dict):
+        raise InputError(f"{CONFIG_FILE} is not a JSON object")
+    legs = config.get("legs")
+    if legs not in (1, 2) or isinstance(legs, bool):
+        raise InputError(f"legs must be 1 or 2, got {legs!r}")
+    t_a = _number(config, "t_a")
+    t_e = None if config.get("t_e") is None else _number(config, "t_e")
+    steps = int(_number(config, "curriculum_steps")) if config.get("curriculum_steps") else 0
+    if t_e is None or t_e == t_a or steps <= 0:  # plain training, however the config spells it
+        t_e, steps = None, 0
+    seed = config.get("seed")
+    return Run(
+        folder=folder,
+        legs=int(legs),
+        t_a=t_a,
+        t_e=t_e,
+        curriculum_steps=steps,
+        seed=seed if isinstance(seed, int) else None,
+        name=str(config.get("run_name") or folder.name),
+        commit=str(config.get("git_commit") or "unknown"),
+        train=read_csv_table(folder / TRAIN_FILE),
+        eval=read_csv_table(folder / EVAL_FILE),
+    )
+
+
+def _subfolders(folder: Path) -> list[Path]:
+    return sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
+
+
+def find_run_folders(root: Path, skip: Path | None = None) -> list[Path]:
+    """`root` itself if it is a run, else run folders one or two levels below it."""
+    if (root / CONFIG_FILE).exists():
+        return [root]
+    skip = skip.resolve() if skip is not None else None
+    found = []
+    for child in _subfolders(root):
+        if child.resolve() == skip:
+            continue
+        if (child / CONFIG_FILE).exists():
+            found.append(child)
+            continue
+        nested = [g for g in _subfolders(child) if (g / CONFIG_FILE).exists()]
+        if not nested:
+            note(f"skipping {child}: not a run folder (no {CONFIG_FILE})")
+        found.extend(nested)
+    return found
+
+
+def load_runs(root: Path, skip: Path | None = None) -> list[Run]:
+    """Every readable run under `root`; unreadable ones are reported and skipped."""
+    runs = []
+    for folder in find_run_folders(root, skip):
+        try:
+            runs.append(load_run(folder))
+        except (InputError, OSError) as error:
+            note(f"skipping {folder}: {error}")
+    return runs
+
+
+# ---------------------------------------------------------------------------------------------
+# Experiments and seed aggregation
+# ---------------------------------------------------------------------------------------------
+
+
+class Experiment(NamedTuple):
+    """What the runs of one experiment share; they differ only by seed."""
+
+    legs: int
+    t_e: float | None  # None for plain training
+    t_a: float
+    curriculum_steps: int
+
+    @property
+    def is_curriculum(self) -> bool:
+        return self.t_e is not None
+
+    @property
+    def label(self) -> str:
+        """The paper's names: "50 Nm", "100→50 Nm (curriculum)"."""
+        if self.t_e is None:
+            return f"{self.t_a:g} Nm"
+        return f"{self.t_e:g}→{self.t_a:g} Nm (curriculum)"
+
+    def sort_key(self) -> tuple[bool, float, float, int]:
+        return (self.is_curriculum, self.t_a, self.t_e or 0.0, self.curriculum_steps)
+
+
+def group_runs(runs: Iterable[Run]) -> dict[Experiment, list[Run]]:
+    groups: dict[Experiment, list[Run]] = {}
+    for run in runs:
+        groups.setdefault(run.experiment, []).append(run)
+    return dict(sorted(groups.items(), key=lambda item: (item[0].legs, item[0].sort_key())))
+
+
+@dataclass
+class SeedBand:
+    """Mean over seeds with a band, on a step grid every seed covers."""
+
+    steps: np.ndarray
+    mean: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    n: int  # seeds in every point
+    cut_at: float | None  # last common step when some seed goes on beyond it, else None
+
+
+def aggregate_seeds(
+    curves: Sequence[tuple[np.ndarray, np.ndarray]], band: Literal["minmax", "std"] = "minmax"
+) -> SeedBand | None:
+    """Mean and band of several (steps, values) curves; None when they share no step range.
+
+    NaN points are dropped; a repeated step (a resumed run) keeps its last value. Each curve is
+    linearly interpolated onto the union of all steps inside [latest first step, earliest last
+    step], so every point averages all curves. `band` is "minmax" or "std" (sample std, ddof=1).
+    """
+    cleaned = []
+    for steps, values in curves:
+        steps, values = np.asarray(steps, dtype=float), np.asarray(values, dtype=float)
+        ok = np.isfinite(steps) & np.isfinite(values)
+        if ok.any():
+            unique, last = np.unique(steps[ok][::-1], return_index=True)
+            cleaned.append((unique, values[ok][::-1][last]))
+    if not cleaned:
+        return None
+    start = max(steps[0] for steps, _ in cleaned)
+    stop = min(steps[-1] for steps, _ in cleaned)
+    if start > stop:
+        return None
+    grid = np.unique(np.concatenate([steps for steps, _ in cleaned]))
+    grid = grid[(grid >= start) & (grid <= stop)]
+    matrix = np.stack([np.interp(grid, steps, values) for steps, values in cleaned])
+    mean = matrix.mean(axis=0)
+    if band == "minmax":
+        low, high = matrix.min(axis=0), matrix.max(axis=0)
+    else:
+        std = matrix.std(axis=0, ddof=1) if len(cleaned) > 1 else np.zeros_like(mean)
+        low, high = mean - std, mean + std
+    longest = max(steps[-1] for steps, _ in cleaned)
+    return SeedBand(grid, mean, low, high, len(cleaned), stop if longest > stop else None)
+
+
+def moving_average(values: np.ndarray, window: int) -> np.ndarray:
+    """Centred moving average that skips NaNs; a window of 1 or less returns a copy."""
+    values = np.asarray(values, dtype=float)
+    if window <= 1 or len(values) == 0:
+        return values.copy()
+    finite = np.isfinite(values)
+    kernel = np.ones(min(window, len(values)))
+    sums = np.convolve(np.where(finite, values, 0.0), kernel, mode="same")
+    counts = np.convolve(finite.astype(float), kernel, mode="same")
+    return np.divide(sums, counts, out=np.full(len(values), math.nan), where=counts > 0)
+
+
+# ---------------------------------------------------------------------------------------------
+# Figures
+# ---------------------------------------------------------------------------------------------
+
+
+def new_figure(pixels: tuple[int, int], dpi: int, nrows: int = 1, ncols: int = 1) -> tuple[Figure, Any]:
+    """An Agg figure of exactly `pixels` at `dpi`, with constrained layout and room for a footer."""
+    fig = Figure(figsize=(pixels[0] / dpi, pixels[1] / dpi), dpi=dpi, layout="constrained")
+    FigureCanvasAgg(fig)
+    fig.get_layout_engine().set(rect=(0, FOOTER_HEIGHT, 1, 1 - FOOTER_HEIGHT))
+    axes = fig.subplots(nrows, ncols, sharex=True, squeeze=nrows * ncols == 1)
+    return fig, axes
+
+
+def add_footer(fig: Figure, runs: Sequence[Run], extra: str = "") -> None:
+    commits = sorted({run.commit[:7] for run in runs})
+    text = f"{len(runs)} run{'s' if len(runs) != 1 else ''} · commit {', '.join(commits)}"
+    fig.text(0.005, 0.008, f"{text} · {extra}" if extra else text, fontsize=8, color="0.35")
+
+
+def save_figure(fig: Figure, out_dir: Path, stem: str) -> list[Path]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for fmt in FIGURE_FORMATS:
+        path = out_dir / f"{stem}.{fmt}"
+        # No creation date in the PDF, so rerunning on the same logs gives the same file.
+        fig.savefig(path, format=fmt, metadata={"CreationDate": None} if fmt == "pdf" else None)
+        paths.append(path)
+    print(f"wrote {', '.join(str(p) for p in paths)}")
+    return paths
+
+
+def experiment_colors(experiments: Iterable[Experiment]) -> dict[str, str]:
+    """One colour per label, the same in every figure (plain runs first, by torque limit)."""
+    labels = dict.fromkeys(e.label for e in sorted(experiments, key=Experiment.sort_key))
+    return {label: f"C{i % 10}" for i, label in enumerate(labels)}
+
+
+def labelled_n(label: str, n: int) -> str:
+    """Legend label with the number of seeds: "50 Nm (n=3)", "100→50 Nm (curriculum, n=3)"."""
+    return f"{label[:-1]}, n={n})" if label.endswith(")") else f"{label} (n={n})"
+
+
+def draw_experiment(
+    ax: Axes, experiment: Experiment, runs: Sequence[Run], color: str, band: Literal["minmax", "std"]
+) -> bool:
+    """Mean max-jump-height curve of one experiment with its seed band; False if no eval data."""
+    curves = [(r.eval["global_step"], column(r.eval, "max_jump_height")) for r in runs if r.eval]
+    agg = aggregate_seeds(curves, band)
+    if agg is None:
+        if sum(np.isfinite(heights).any() for _, heights in curves) > 1:
+            note(f"skipping {experiment.label}, {experiment.legs} leg(s): its seeds' eval steps do not overlap")
+        return False
+    if agg.cut_at is not None:
+        note(
+            f"note: {experiment.label}, {experiment.legs} leg(s) cut at {agg.cut_at / 1e6:.3g}M "
+            "steps, where its shortest seed ends"
+        )
+    x = agg.steps / 1e6
+    ax.plot(x, agg.mean, marker="o", markersize=4, color=color, label=labelled_n(experiment.label, agg.n))
+    if agg.n > 1:
+        ax.fill_between(x, agg.low, agg.high, color=color, alpha=0.2, linewidth=0)
+    return True
+
+
+def finish_height_axes(ax: Axes, title: str) -> None:
+    ax.set_title(title)
+    ax.set_xlabel(STEPS_LABEL)
+    ax.set_ylabel("max jump height [m]")
+    ax.set_xlim(left=0)
+    if ax.dataLim.y0 >= 0:  # heights start from the ground unless some run went below it
+        ax.set_ylim(bottom=0)
+    ax.legend(loc="best")
+
+
+def plot_torque_limits(
+    groups: dict[Experiment, list[Run]], out_dir: Path, band: Literal["minmax", "std"]
+) -> list[Path]:
+    """Fig. 6a: one leg, plain training, one line per torque limit."""
+    stem = "fig6a_one_leg_torque_limits"
+    chosen = {e: runs for e, runs in groups.items() if e.legs == 1 and not e.is_curriculum}
+    colors = experiment_colors(groups)
+    fig, ax = new_figure(FIG6_PIXELS, FIG6_DPI)
+    drawn = [runs for e, runs in chosen.items() if draw_experiment(ax, e, runs, colors[e.label], band)]
+    if not drawn:
+        print(f"skipping {stem}: no one-legged plain-training runs with eval rows")
+        return []
+    finish_height_axes(ax, "(a) One leg: motor output torque limits")
+    add_footer(fig, [r for runs in drawn for r in runs], f"{BAND_TEXT[band]} · 30 s jump test at T_A")
+    return save_figure(fig, out_dir, stem)
+
+
+def plot_curriculum(
+    groups: dict[Experiment, list[Run]], legs: int, out_dir: Path, band: Literal["minmax", "std"]
+) -> list[Path]:
+    """Fig. 6b (one leg) / 6c (two legs): curriculum runs vs plain training at the same T_A."""
+    stem = "fig6b_one_leg_curriculum" if legs == 1 else "fig6c_two_leg_curriculum"
+    legs_text = "one-legged" if legs == 1 else "two-legged"
+    curricula = [e for e in groups if e.legs == legs and e.is_curriculum]
+    final_limits = {e.t_a for e in curricula}
+    plain = [e for e in groups if e.legs == legs and not e.is_curriculum and e.t_a in final_limits]
+    colors = experiment_colors(groups)
+    fig, ax = new_figure(FIG6_PIXELS, FIG6_DPI)
+    drawn_runs: list[Run] = []
+    switches: set[int] = set()
+    for e in plain + curricula:
+        if draw_experiment(ax, e, groups[e], colors[e.label], band):
+            drawn_runs += groups[e]
+            if e.is_curriculum:
+                switches.add(e.curriculum_steps)
+    if not switches:
+        print(f"skipping {stem}: no {legs_text} curriculum runs with eval rows")
+        return []
+    for i, steps in enumerate(sorted(switches)):
+        label = r"stage switch $T_E \to T_A$" if i == 0 else None
+        ax.axvline(steps / 1e6, color="0.3", linestyle="--", linewidth=1.2, label=label)
+    letter, robot = ("b", "One leg") if legs == 1 else ("c", "Two legs")
+    limits = ", ".join(f"{t:g} Nm" for t in sorted(final_limits))
+    finish_height_axes(ax, f"({letter}) {robot}: curriculum vs plain training at {limits}")
+    add_footer(fig, drawn_runs, f"{BAND_TEXT[band]} · 30 s jump test at T_A")
+    return save_figure(fig, out_dir, stem)
+
+
+def _plot_series(
+    ax: Axes, steps: np.ndarray, values: np.ndarray, smooth: int, color: str, label: str | None = None
+) -> None:
+    """Raw per-iteration values thin, their moving average on top; NaN gaps are bridged."""
+    ok = np.isfinite(values)
+    if not ok.any():
+        return
+    x = steps[ok] / 1e6
+    if smooth > 1:
+        ax.plot(x, values[ok], color=color, alpha=0.25, linewidth=0.8)
+    ax.plot(x, moving_average(values[ok], smooth), color=color, label=label)
+
+
+def plot_training(run: Run, out_dir: Path, stem: str, smooth: int) -> list[Path]:
+    """Training curves of one run: return, jump height, torque limit and each reward term."""
+    train = run.train
+    steps = train["global_step"]
+    fig, axes = new_figure(TRAIN_PIXELS, TRAIN_DPI, nrows=2, ncols=3)
+    (ax_ret, ax_height, ax_torque), (ax_rh, ax_ra, ax_rf) = axes
+
+    _plot_series(ax_ret, steps, column(train, "episodic_return"), smooth, "C0")
+    ax_ret.set(title="episodic return", ylabel="return per episode [-]")
+
+    _plot_series(ax_height, steps, column(train, "jump_height_max"), smooth, "C3", "max in iteration")
+    _plot_series(ax_height, steps, column(train, "jump_height_mean"), smooth, "C0", "mean over episodes")
+    if table_length(run.eval):
+        eval_steps, eval_heights = run.eval["global_step"] / 1e6, column(run.eval, "max_jump_height")
+        ax_height.plot(eval_steps, eval_heights, "ks", markersize=5, label="eval: max in 30 s test at T_A")
+    ax_height.set(title="jump height h", ylabel="jump height [m]")
+
+    ax_torque.step(steps / 1e6, column(train, "torque_limit"), where="post", color="C2")
+    ax_torque.set(title=r"torque limit $T_\mathrm{max}$ (stage 1 → 2)", ylabel="torque limit [N·m]")
+    ax_torque.set_ylim(bottom=0, top=1.15 * max(run.t_a, run.t_e or 0.0))
+
+    for ax, name, title, color in (
+        (ax_rh, "reward_height", r"height reward $r_\mathrm{height}$, eq. (4)", "C1"),
+        (ax_ra, "reward_angular", r"angular-velocity penalty $r_\mathrm{angular}$, eq. (5)", "C4"),
+        (ax_rf, "reward_fall", r"fall penalty $r_\mathrm{fall}$, eq. (6)", "C5"),
+    ):
+        _plot_series(ax, steps, column(train, name), smooth, color)
+        ax.set(title=title, ylabel="reward per episode [-]", xlabel=STEPS_LABEL)
+
+    for ax in axes.flat:
+        ax.set_xlim(left=0)
+        if run.curriculum_steps:
+            label = "stage switch" if ax is ax_torque else None
+            ax.axvline(run.curriculum_steps / 1e6, color="0.3", linestyle="--", linewidth=1.2, label=label)
+        if not ax.has_data():
+            ax.text(0.5, 0.5, "no data yet", transform=ax.transAxes, ha="center", va="center", color="0.5")
+    for ax in (ax_height, ax_torque):
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="best")
+
+    robot = "one leg" if run.legs == 1 else "two legs"
+    seed = f", seed {run.seed}" if run.seed is not None else ""
+    fig.suptitle(f"{run.name}: {robot}, {run.experiment.label}{seed}")
+    smoothing = f"thin: per iteration, thick: moving average over {smooth} iterations" if smooth > 1 else ""
+    add_footer(fig, [run], f"{run.folder} · {smoothing}" if smoothing else str(run.folder))
+    return save_figure(fig, out_dir, stem)
+
+
+def training_stems(runs: Sequence[Run], root: Path) -> list[str]:
+    """`train_<run_name>` in file-name-safe characters; where run names repeat, the run's
+    folder below `root` stands in for its name."""
+
+    def safe(text: str) -> str:
+        return "train_" + re.sub(r"[^A-Za-z0-9._-]+", "_", text).strip("_")
+
+    stems = [safe(run.name) for run in runs]
+    return [
+        safe(str(run.folder.relative_to(root)) or run.name) if stems.count(stem) > 1 else stem
+        for run, stem in zip(runs, stems, strict=True)
+    ]
+
+
+@dataclass
+class PlotArgs:
+    """Plot paper Fig. 6 (jump height vs steps) and per-run training curves from CSV logs.
+
+    FOLDER is a run folder or a folder with run folders one or two levels down. Writes
+    fig6a_one_leg_torque_limits, fig6b_one_leg_curriculum, fig6c_two_leg_curriculum and
+    train_<run_name>, as PNG and PDF. For a filmstrip of one jump from a checkpoint, see
+    `python plot_results.py filmstrip --help`.
+    """
+
+    folder: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="FOLDER")]
+    """results folder to scan (one run, or run folders up to two levels below it)"""
+    out: Path | None = None
+    """where to write the figures; None: FOLDER/figures"""
+    band: Literal["minmax", "std"] = "minmax"
+    """band around the mean over seeds: min-max, or mean +- 1 sample std"""
+    smooth: int = 10
+    """moving-average window for training curves, in PPO iterations (1: no smoothing)"""
+    training_figures: bool = True
+    """also draw one training-curve figure per run"""
+
+
+def plot_folder(args: PlotArgs) -> int:
+    """Draw every figure the logs in `args.folder` allow; InputError when there is none."""
+    root = args.folder
+    if not root.exists():
+        raise InputError(f"{root} does not exist")
+    if not root.is_dir():
+        raise InputError(f"{root} is not a folder")
+    out_dir = args.out if args.out is not None else root / "figures"
+    runs = load_runs(root, skip=out_dir)
+    if not runs:
+        raise InputError(f"nothing to plot: no run folders (with a readable {CONFIG_FILE}) in {root}")
+    groups = group_runs(runs)
+    written: list[Path] = []
+    with matplotlib.rc_context(STYLE):
+        written += plot_torque_limits(groups, out_dir, args.band)
+        written += plot_curriculum(groups, 1, out_dir, args.band)
+        written += plot_curriculum(groups, 2, out_dir, args.band)
+        if args.training_figures:
+            for run, stem in zip(runs, training_stems(runs, root), strict=True):
+                if table_length(run.train) == 0:
+                    print(f"skipping {stem}: {run.folder / TRAIN_FILE} has no rows yet")
+                else:
+                    written += plot_training(run, out_dir, stem, args.smooth)
+    if not written:
+        raise InputError(f"nothing to plot: {len(runs)} run(s) in {root}, none with log rows yet")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
+# Filmstrip and GIF of one jump (paper Fig. 5 and 7)
+# ---------------------------------------------------------------------------------------------
+
+
+def find_flights(airborne: np.ndarray) -> list[tuple[int, int]]:
+    """(take-off, landing) index pairs, one per airborne stretch; landing is its first grounded
+    index."""
+    flags = np.concatenate([[0], np.asarray(airborne, dtype=int), [0]])
+    edges = np.diff(flags)
+    return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True))
+
+
+def highest_flight(heights: np.ndarray, airborne: np.ndarray) -> tuple[int, int] | None:
+    """The flight with the highest apex (the first one on a tie); None when there is no flight."""
+    flights = find_flights(airborne)
+    if not flights:
+        return None
+    return max(flights, key=lambda f: float(np.max(heights[f[0] : f[1]])))
+
+
+def jump_window(heights: np.ndarray, airborne: np.ndarray, margin: int) -> tuple[int, int, int]:
+    """(start, stop, take-off) of the highest jump: `margin` steps before take-off to `margin`
+    steps after landing. Without any flight, a window around the highest point instead."""
+    n = len(heights)
+    flight = highest_flight(heights, airborne)
+    if flight is None:
+        apex = int(np.argmax(heights))
+        half = max(margin, 1)
+        return max(0, apex - half), min(n, apex + half + 1), apex
+    takeoff, landing = flight
+    return max(0, takeoff - margin), min(n, landing + 1 + margin), takeoff
+
+
+def pick_frames(start: int, stop: int, count: int) -> np.ndarray:
+    """`count` indices evenly spaced over [start, stop), first and last included; no repeats."""
+    return np.unique(np.linspace(start, stop - 1, max(count, 1)).round().astype(int))
+
+
+def tile_frames(
+    frames: Sequence[np.ndarray], columns: int | None = None, pad: int = 4, background: int = 255
+) -> np.ndarray:
+    """Frames (each HxWx3 or HxWx4 uint8, all one size) tiled left to right, then top to bottom,
+    `pad` pixels apart: a one-row filmstrip by default, else `columns` per row."""
+    if not frames:
+        raise ValueError("no frames to tile")
+    height, width = frames[0].shape[:2]
+    if any(f.ndim != 3 or f.shape[:2] != (height, width) or f.shape[2] < 3 for f in frames):
+        raise ValueError("frames must all be HxWx3 (or HxWx4) images of one size")
+    cols = len(frames) if columns is None else max(1, min(columns, len(frames)))
+    rows = math.ceil(len(frames) / cols)
+    canvas = np.full(
+        (rows * height + (rows - 1) * pad, cols * width + (cols - 1) * pad, 3),
+        background,
+        dtype=np.uint8,
+    )
+    for i, frame in enumerate(frames):
+        top, left = (i // cols) * (height + pad), (i % cols) * (width + pad)
+        canvas[top : top + height, left : left + width] = frame[..., :3]
+    return canvas
+
+
+def label_frame(frame: np.ndarray, text: str) -> np.ndarray:
+    """A copy of `frame` with `text` in its top-left corner on a white box."""
+    image = Image.fromarray(np.ascontiguousarray(frame[..., :3], dtype=np.uint8))
+    draw = ImageDraw.Draw(image)
+    font = ImageFont.load_default(size=max(10, image.height // 16))
+    box = draw.textbbox((4, 2), text, font=font)
+    draw.rectangle((box[0] - 2, box[1] - 1, box[2] + 2, box[3] + 1), fill=(255, 255, 255))
+    draw.text((4, 2), text, fill=(0, 0, 0), font=font)
+    return np.asarray(image)
+
+
+@dataclass
+class JumpTrace:
+    """One jump test: per control step (the state after step k+1) and the frames rendered."""
+
+    heights: np.ndarray  # m
+    airborne: np.ndarray  # bool
+    frames: dict[int, np.ndarray]
+
+
+def run_jump_test(
+    env: Any,
+    act: Callable[[np.ndarray], np.ndarray],
+    steps: int,
+    seed: int,
+    render_at: Container[int] = (),
+) -> JumpTrace:
+    """Run the deterministic policy for up to `steps` control steps (until a fall or time-out),
+    rendering the state after the steps whose index is in `render_at`."""
+    obs, _ = env.reset(seed=seed)
+    heights, airborne, frames = [], [], {}
+    for k in range(steps):
+        obs, _, terminated, truncated, info = env.step(act(obs))
+        heights.append(float(info["jump_height"]))
+        airborne.append(bool(info["airborne"]))
+        if k in render_at:
+            frames[k] = np.asarray(env.render())
+        if terminated or truncated:
+            break
+    return JumpTrace(np.array(heights, dtype=float), np.array(airborne, dtype=bool), frames)
+
+
+@dataclass
+class JumpClip:
+    """The frames of one jump, ready to tile or animate."""
+
+    strip: list[np.ndarray]  # the evenly spaced frames, labelled
+    movie: list[np.ndarray]  # every frame of the window, labelled (empty unless asked for)
+    apex: float  # m, highest jump height in the window
+    dt: float  # s between movie frames
+
+
+def record_jump(
+    env: Any,
+    act: Callable[[np.ndarray], np.ndarray],
+    *,
+    seconds: float = 30.0,
+    frames: int = 8,
+    margin_s: float = 0.2,
+    seed: int = 0,
+    movie: bool = False,
+) -> JumpClip:
+    """Find the highest jump of a jump test, then replay the test to render it.
+
+    The first pass records heights only (rendering 30 s of frames would cost time and memory);
+    the second, from the same seed with the deterministic policy, renders just the window.
+    """
+    dt = float(env.control_dt)
+    steps = max(1, round(seconds / dt))
+    trace = run_jump_test(env, act, steps, seed)
+    if not trace.airborne.any():
+        note("note: the robot never leaves the ground; showing the highest point instead")
+    start, stop, takeoff = jump_window(trace.heights, trace.airborne, round(margin_s / dt))
+    chosen = pick_frames(start, stop, frames)
+    wanted = set(range(start, stop)) if movie else set(chosen.tolist())
+    replay = run_jump_test(env, act, stop, seed, render_at=wanted)
+    if len(replay.heights) < stop or not np.allclose(replay.heights, trace.heights[:stop], atol=1e-6):
+        note(
+            "warning: the replay differs from the first run (non-deterministic env?): "
+            "the frames may not show the highest jump"
+        )
+    missing = wanted - replay.frames.keys()
+    if missing:
+        raise InputError(f"the replay ended before step {min(missing)}; cannot render the jump")
+
+    def labelled(k: int) -> np.ndarray:
+        return label_frame(replay.frames[k], f"t={(k - takeoff) * dt:+.2f} s  h={trace.heights[k]:.2f} m")
+
+    return JumpClip(
+        strip=[labelled(k) for k in chosen],
+        movie=[labelled(k) for k in range(start, stop)] if movie else [],
+        apex=float(trace.heights[start:stop].max()),
+        dt=dt,
+    )
+
+
+def save_gif(frames: Sequence[np.ndarray], dt: float, path: Path, max_fps: float = 50.0) -> None:
+    """Real-time GIF, dropping frames to stay at or below `max_fps`: browsers slow down GIFs
+    with delays under 20 ms."""
+    stride = max(1, math.ceil(1.0 / (dt * max_fps) - 1e-6))
+    images = [Image.fromarray(f) for f in frames[::stride]]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 * dt * stride), loop=0)
+
+
+# What torch.load and a checkpoint without the expected keys raise on a bad file.
+CHECKPOINT_ERRORS = (OSError, EOFError, KeyError, RuntimeError, ValueError, pickle.UnpicklingError)
+
+
+@dataclass
+class FilmstripArgs:
+    """Render the highest jump of a checkpoint's jump test offscreen as a filmstrip (Fig. 5/7).
+
+    Runs the deterministic policy for one jump test at the run's T_A, in the run's environment
+    settings (config "env_kwargs") and from its seed, as ppo_jump.py's own jump test does. Picks the
+    flight with the highest apex and tiles FRAMES evenly spaced frames from MARGIN s before take-off
+    to MARGIN s after landing into one PNG; optionally also writes that stretch as a real-time GIF.
+    Needs ranger_env.py and ppo_jump.py beside this script.
+    """
+
+    checkpoint: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="CHECKPOINT")]
+    """checkpoint file written by ppo_jump.py"""
+    out: Path = Path("filmstrip.png")
+    """PNG to write"""
+    gif: Path | None = None
+    """also write the jump as an animated GIF here"""
+    frames: int = 8
+    """frames in the strip"""
+    columns: int | None = None
+    """frames per row; None: all in one row"""
+    seconds: float = 30.0
+    """length of the jump test, in seconds"""
+    margin: float = 0.2
+    """seconds shown before take-off and after landing"""
+    torque_limit: float | None = None
+    """torque limit of the test in N·m; None: the run's T_A"""
+    seed: int | None = None
+    """seed of the environment reset; None: the run's seed, as in its logged jump tests"""
+
+
+def make_filmstrip(args: FilmstripArgs) -> int:
+    if not args.checkpoint.is_file():
+        raise InputError(f"{args.checkpoint} is not a file")
+    if args.frames < 1 or args.seconds <= 0 or args.margin < 0:
+        raise InputError("--frames must be >= 1, --seconds > 0 and --margin >= 0")
+    try:  # imported here so that plotting CSV logs works without the simulator installed
+        ranger_env = importlib.import_module("ranger_env")
+        ppo_jump = importlib.import_module("ppo_jump")
+    except ImportError as error:
+        raise InputError(f"filmstrip needs ranger_env.py and ppo_jump.py ({error})") from None
+    try:
+        act, config = ppo_jump.load_policy(args.checkpoint)
+    except CHECKPOINT_ERRORS as error:
+        raise InputError(f"cannot load {args.checkpoint}: {type(error).__name__}: {error}") from None
+    torque_limit = args.torque_limit if args.torque_limit is not None else float(config["t_a"])
+    env_kwargs = {**(config.get("env_kwargs") or {}), "max_episode_seconds": args.seconds}
+    env = ranger_env.RangerJumpEnv(
+        legs=int(config["legs"]), torque_limit=torque_limit, render_mode="rgb_array", **env_kwargs
+    )
+    seed = args.seed if args.seed is not None else int(config.get("seed") or 0)
+    try:
+        clip = record_jump(
+            env,
+            act,
+            seconds=args.seconds,
+            frames=args.frames,
+            margin_s=args.margin,
+            seed=seed,
+            movie=args.gif is not None,
+        )
+    finally:
+        env.close()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(tile_frames(clip.strip, args.columns)).save(args.out)
+    print(f"wrote {args.out} ({len(clip.strip)} frames, apex {clip.apex:.3f} m, {torque_limit:g} Nm)")
+    if args.gif is not None:
+        args.gif.parent.mkdir(parents=True, exist_ok=True)
+        save_gif(clip.movie, clip.dt, args.gif)
+        print(f"wrote {args.gif}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        if argv[:1] == ["filmstrip"]:
+            return make_filmstrip(tyro.cli(FilmstripArgs, args=argv[1:], prog="plot_results.py filmstrip"))
+        return plot_folder(tyro.cli(PlotArgs, args=argv, prog="plot_results.py"))
+    except (InputError, OSError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

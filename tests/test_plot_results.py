@@ -1,0 +1,470 @@
+"""Tests of plot_results.py on small logs written here: reading, seed aggregation, figures,
+CLI errors, and the filmstrip helpers with a fake environment and policy."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import importlib
+import io
+import json
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "plot_results.py"
+sys.path.insert(0, str(ROOT))
+pr = importlib.import_module("plot_results")
+
+# The formats the trainer writes, spelled out here so that a drift in plot_results.py shows.
+TRAIN_HEADER = [
+    *("global_step", "iteration", "stage", "torque_limit", "wall_time", "sps"),
+    *("episodic_return", "episodic_length", "jump_height_mean", "jump_height_max"),
+    *("reward_height", "reward_angular", "reward_fall", "learning_rate", "value_loss"),
+    *("policy_loss", "entropy", "approx_kl", "clip_frac", "explained_variance"),
+]
+EVAL_HEADER = [
+    *("global_step", "stage", "torque_limit", "max_jump_height", "max_foot_clearance"),
+    *("airtime", "num_jumps", "fell", "checkpoint"),
+]
+M = 1_000_000
+
+
+# ---------------------------------------------------------------------------------------------
+# Writing fake runs
+# ---------------------------------------------------------------------------------------------
+
+
+def write_csv(path: Path, header: list[str], rows: list[dict[str, object]]) -> None:
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=header)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def learning_curve(steps: np.ndarray, final: float, rate: float = 0.25) -> np.ndarray:
+    """Jump height rising fast, then slowly (the shape of paper Fig. 6)."""
+    return final * (1.0 - np.exp(-rate * steps / M))
+
+
+def write_run(
+    folder: Path,
+    *,
+    legs: int = 1,
+    t_a: float = 50.0,
+    t_e: float | None = None,
+    curriculum_steps: int = 0,
+    seed: int = 0,
+    final_height: float = 0.3,
+    total: int = 30 * M,
+    iterations: int = 40,
+    eval_every: int = 5 * M,
+    with_eval: bool = True,
+) -> Path:
+    folder.mkdir(parents=True)
+    config = {
+        "legs": legs,
+        "t_e": t_e,
+        "t_a": t_a,
+        "curriculum_steps": curriculum_steps,
+        "total_timesteps": total,
+        "seed": seed,
+        "run_name": folder.name,
+        "git_commit": f"abc{seed}def0123456789",
+    }
+    (folder / "config.json").write_text(json.dumps(config))
+    rng = np.random.default_rng(seed)
+    steps = np.linspace(total / iterations, total, iterations).astype(int)
+    height = learning_curve(steps, final_height) + 0.02 * rng.standard_normal(iterations)
+    train = []
+    for i, (step, h) in enumerate(zip(steps, height, strict=True)):
+        stage = 1 if curriculum_steps == 0 or step <= curriculum_steps else 2
+        finished = i % 7 != 3  # some iterations finish no episode: empty cells
+        train.append(
+            {
+                "global_step": step,
+                "iteration": i + 1,
+                "stage": stage,
+                "torque_limit": t_e if stage == 1 and t_e is not None else t_a,
+                "wall_time": 10.0 * i,
+                "sps": 3000,
+                "episodic_return": 100 * h if finished else "",
+                "episodic_length": 500 if finished else "",
+                "jump_height_mean": 0.6 * h if finished else "",
+                "jump_height_max": h if finished else "",
+                "reward_height": 120 * h if finished else "",
+                "reward_angular": -5.0 if finished else "",
+                "reward_fall": -10.0 * (i % 2) if finished else "",
+                "learning_rate": 3e-4,
+                "value_loss": 1.0,
+                "policy_loss": -0.01,
+                "entropy": 4.0,
+                "approx_kl": 0.01,
+                "clip_frac": 0.1,
+                "explained_variance": 0.9,
+            }
+        )
+    write_csv(folder / "train.csv", TRAIN_HEADER, train)
+    evals = []
+    for step in range(eval_every, total + 1, eval_every) if with_eval else []:
+        evals.append(
+            {
+                "global_step": step,
+                "stage": 1 if curriculum_steps == 0 or step <= curriculum_steps else 2,
+                "torque_limit": t_a,
+                "max_jump_height": float(learning_curve(np.array(step), final_height)),
+                "max_foot_clearance": 0.1,
+                "airtime": 0.3,
+                "num_jumps": 40,
+                "fell": 0,
+                "checkpoint": f"step_{step}.pt",
+            }
+        )
+    write_csv(folder / "eval.csv", EVAL_HEADER, evals)
+    return folder
+
+
+def run_main(argv: list[str]) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = pr.main(argv)
+    return code, out.getvalue(), err.getvalue()
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), *args],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
+@pytest.fixture(scope="module")
+def plotted(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int, str, str]:
+    """A results folder like a real one, plotted once: (root, exit code, stdout, stderr)."""
+    root = tmp_path_factory.mktemp("results")
+    for seed in (0, 1):  # two seeds of one experiment, two levels down
+        write_run(root / "one_leg_50" / f"s{seed}", seed=seed, final_height=0.23 + 0.02 * seed)
+    write_run(root / "one_leg_100_s0", t_a=100.0, final_height=0.66)
+    write_run(root / "one_leg_150_s0", t_a=150.0, final_height=0.92, with_eval=False)
+    write_run(root / "one_leg_100to50_s0", t_e=100.0, curriculum_steps=10 * M, final_height=0.39)
+    write_run(root / "two_leg_100to50_s0", legs=2, t_e=100.0, curriculum_steps=10 * M)
+    write_run(root / "two_leg_50_s0", legs=2, final_height=0.05)
+    # A run still writing: both logs end in the middle of a row.
+    with (root / "one_leg_100_s0" / "train.csv").open("a") as f:
+        f.write("31000000,41,1,100.0,40")
+    with (root / "one_leg_100_s0" / "eval.csv").open("a") as f:
+        f.write("35000000,1,100.0,0.7")
+    (root / "notes").mkdir()
+    (root / "notes" / "README.txt").write_text("not a run")
+    code, out, err = run_main([str(root)])
+    return root, code, out, err
+
+
+# ---------------------------------------------------------------------------------------------
+# Figures from a folder of runs
+# ---------------------------------------------------------------------------------------------
+
+FIG6 = ["fig6a_one_leg_torque_limits", "fig6b_one_leg_curriculum", "fig6c_two_leg_curriculum"]
+TRAIN = [
+    "train_s0",
+    "train_s1",
+    "train_one_leg_100_s0",
+    "train_one_leg_150_s0",
+    "train_one_leg_100to50_s0",
+    "train_two_leg_100to50_s0",
+    "train_two_leg_50_s0",
+]
+
+
+def test_every_figure_is_written(plotted: tuple[Path, int, str, str]) -> None:
+    root, code, _, err = plotted
+    assert code == 0, err
+    written = sorted(p.name for p in (root / "figures").iterdir())
+    assert written == sorted(f"{stem}.{ext}" for stem in FIG6 + TRAIN for ext in ("png", "pdf"))
+
+
+def test_pngs_are_images_of_the_chosen_size(plotted: tuple[Path, int, str, str]) -> None:
+    figures = plotted[0] / "figures"
+    for stem in FIG6 + TRAIN:
+        with Image.open(figures / f"{stem}.png") as image:
+            assert image.format == "PNG"
+            assert image.size == (pr.FIG6_PIXELS if stem in FIG6 else pr.TRAIN_PIXELS)
+            pixels = np.asarray(image.convert("L"))
+        assert pixels.min() < 100 < pixels.max(), f"{stem}.png looks blank"
+
+
+def test_pdfs_are_pdfs(plotted: tuple[Path, int, str, str]) -> None:
+    for stem in FIG6 + TRAIN:
+        assert (plotted[0] / "figures" / f"{stem}.pdf").read_bytes().startswith(b"%PDF")
+
+
+def test_non_run_folder_is_reported_and_skipped(plotted: tuple[Path, int, str, str]) -> None:
+    err = plotted[3]
+    assert "notes: not a run folder" in err
+    assert "Traceback" not in err
+
+
+def test_run_without_eval_rows_keeps_its_training_figure(tmp_path: Path) -> None:
+    write_run(tmp_path / "early", with_eval=False)
+    code, out, _ = run_main([str(tmp_path)])
+    assert code == 0
+    assert (tmp_path / "figures" / "train_early.png").is_file()
+    assert "skipping fig6a_one_leg_torque_limits" in out
+    assert not (tmp_path / "figures" / "fig6a_one_leg_torque_limits.png").exists()
+
+
+def test_out_flag_and_single_run_folder(tmp_path: Path) -> None:
+    run = write_run(tmp_path / "run", iterations=5)
+    code, _, _ = run_main([str(run), "--out", str(tmp_path / "figs"), "--no-training-figures"])
+    assert code == 0
+    assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == [
+        "fig6a_one_leg_torque_limits.pdf",
+        "fig6a_one_leg_torque_limits.png",
+    ]
+
+
+def test_corrupt_config_is_skipped(tmp_path: Path) -> None:
+    write_run(tmp_path / "good", iterations=5)
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "config.json").write_text('{"legs": 1, "t_a": ')
+    code, _, err = run_main([str(tmp_path), "--no-training-figures"])
+    assert code == 0
+    assert "bad: unreadable config.json" in err
+
+
+# ---------------------------------------------------------------------------------------------
+# Command line errors: one line, exit code 2, never a traceback
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("case", ["empty", "missing", "corrupt"])
+def test_nothing_to_plot_exits_2(tmp_path: Path, case: str) -> None:
+    folder = tmp_path / "results"
+    if case != "missing":
+        folder.mkdir()
+    if case == "corrupt":
+        (folder / "run").mkdir()
+        (folder / "run" / "config.json").write_text("not json")
+    result = run_cli(str(folder))
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert lines[-1].startswith("error: ")
+    assert len(lines) == (2 if case == "corrupt" else 1)  # the skipped run, then the error
+
+
+def test_help_names_the_filmstrip_subcommand() -> None:
+    result = run_cli("--help")
+    assert result.returncode == 0
+    assert "filmstrip" in result.stdout
+
+
+def test_filmstrip_with_missing_checkpoint_exits_2(tmp_path: Path) -> None:
+    code, _, err = run_main(["filmstrip", str(tmp_path / "nope.pt")])
+    assert code == 2
+    assert err.startswith("error: ") and err.count("\n") == 1
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading logs and grouping runs
+# ---------------------------------------------------------------------------------------------
+
+
+def test_partial_last_row_and_empty_cells(tmp_path: Path) -> None:
+    path = tmp_path / "log.csv"
+    path.write_text("global_step,x,y\n20,2,\n10,1,0.5\n30,3,0.12")  # last row lacks its newline
+    table = pr.read_csv_table(path)
+    np.testing.assert_array_equal(table["global_step"], [10, 20])  # sorted by step
+    np.testing.assert_array_equal(table["y"], [0.5, np.nan])
+    path.write_text("global_step,x,y\n10,1,0.5\n20,2\n")  # a short row is dropped too
+    assert pr.table_length(pr.read_csv_table(path)) == 1
+
+
+@pytest.mark.parametrize("text", ["", "global_step,x\n", "global_st"])
+def test_empty_logs_read_as_no_rows(tmp_path: Path, text: str) -> None:
+    path = tmp_path / "log.csv"
+    path.write_text(text)
+    assert pr.table_length(pr.read_csv_table(path)) == 0
+    assert pr.table_length(pr.read_csv_table(tmp_path / "missing.csv")) == 0
+
+
+def test_plain_training_however_spelled(tmp_path: Path) -> None:
+    plain = [
+        write_run(tmp_path / "a", t_e=None, curriculum_steps=0, iterations=2),
+        write_run(tmp_path / "b", t_e=50.0, curriculum_steps=10 * M, iterations=2),
+        write_run(tmp_path / "c", t_e=100.0, curriculum_steps=0, iterations=2),
+    ]
+    curriculum = write_run(tmp_path / "d", t_e=100.0, curriculum_steps=10 * M, iterations=2)
+    groups = pr.group_runs(pr.load_run(f) for f in [*plain, curriculum])
+    assert {e.label: len(runs) for e, runs in groups.items()} == {
+        "50 Nm": 3,
+        "100→50 Nm (curriculum)": 1,
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# Seed aggregation
+# ---------------------------------------------------------------------------------------------
+
+
+def test_aggregate_on_shared_steps() -> None:
+    steps = np.array([5, 10, 15]) * M
+    band = pr.aggregate_seeds([(steps, [1.0, 2.0, 3.0]), (steps, [3.0, 4.0, 8.0])])
+    np.testing.assert_array_equal(band.steps, steps)
+    np.testing.assert_allclose(band.mean, [2.0, 3.0, 5.5])
+    np.testing.assert_allclose(band.low, [1.0, 2.0, 3.0])
+    np.testing.assert_allclose(band.high, [3.0, 4.0, 8.0])
+    assert band.n == 2 and band.cut_at is None
+    std = pr.aggregate_seeds([(steps, [1.0, 2.0, 3.0]), (steps, [3.0, 4.0, 8.0])], band="std")
+    np.testing.assert_allclose(std.high - std.mean, np.std([[1, 2, 3], [3, 4, 8]], 0, ddof=1))
+
+
+def test_aggregate_interpolates_onto_the_common_range() -> None:
+    a = (np.array([0, 10, 20, 30]), np.array([0.0, 1.0, 2.0, 3.0]))
+    b = (np.array([0, 15, 25]), np.array([0.0, 3.0, 5.0]))
+    band = pr.aggregate_seeds([a, b])
+    np.testing.assert_array_equal(band.steps, [0, 10, 15, 20, 25])  # union, up to b's end
+    np.testing.assert_allclose(band.mean, [0.0, 1.5, 2.25, 3.0, 3.75])
+    np.testing.assert_allclose(band.low, [0.0, 1.0, 1.5, 2.0, 2.5])
+    np.testing.assert_allclose(band.high, [0.0, 2.0, 3.0, 4.0, 5.0])
+    assert band.cut_at == 25
+
+
+def test_aggregate_skips_nan_and_repeated_steps() -> None:
+    a = (np.array([0, 10, 10, 20]), np.array([0.0, 9.0, 1.0, 2.0]))  # resumed at 10: last wins
+    b = (np.array([0, 10, 20]), np.array([2.0, np.nan, 4.0]))
+    band = pr.aggregate_seeds([a, b, (np.array([5]), np.array([np.nan]))])
+    assert band.n == 2
+    np.testing.assert_allclose(band.mean, [1.0, 2.0, 3.0])
+    assert pr.aggregate_seeds([]) is None
+    assert pr.aggregate_seeds([([0, 1], [1.0, 2.0]), ([5, 6], [1.0, 2.0])]) is None
+
+
+def test_moving_average_skips_nan() -> None:
+    smooth = pr.moving_average(np.array([1.0, np.nan, 3.0, 5.0]), 3)
+    np.testing.assert_allclose(smooth, [1.0, 2.0, 4.0, 4.0])
+
+
+# ---------------------------------------------------------------------------------------------
+# Filmstrip helpers, with a fake environment and policy
+# ---------------------------------------------------------------------------------------------
+
+H, W = 24, 32
+
+
+def two_jumps(n: int = 100) -> np.ndarray:
+    """Jump height per step: a low hop at steps 20-29, a high jump at steps 50-64."""
+    heights = np.zeros(n)
+    heights[20:30] = 0.1 * np.sin(np.linspace(0.1, np.pi - 0.1, 10))
+    heights[50:65] = 0.3 * np.sin(np.linspace(0.1, np.pi - 0.1, 15))
+    return heights
+
+
+class FakeEnv:
+    """The RangerJumpEnv interface plot_results uses; frame k is filled with the value k."""
+
+    control_dt = 0.02
+
+    def __init__(self, heights: np.ndarray) -> None:
+        self.heights, self.k = heights, 0
+
+    def reset(self, *, seed: int | None = None) -> tuple[np.ndarray, dict[str, float]]:
+        self.k = 0
+        return np.zeros(3), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, object]]:
+        h = float(self.heights[self.k])
+        self.k += 1
+        info = {"jump_height": h, "foot_clearance": h, "airborne": h > 0}
+        return np.zeros(3), 0.0, False, self.k >= len(self.heights), info
+
+    def render(self) -> np.ndarray:
+        return np.full((H, W, 3), self.k - 1, dtype=np.uint8)
+
+    def close(self) -> None:
+        pass
+
+
+def fake_policy(obs: np.ndarray) -> np.ndarray:
+    return np.zeros(6)
+
+
+def test_tile_frames_size() -> None:
+    frames = [np.full((H, W, 3), i, dtype=np.uint8) for i in range(5)]
+    strip = pr.tile_frames(frames, pad=4)
+    assert strip.shape == (H, 5 * W + 4 * 4, 3) and strip.dtype == np.uint8
+    assert strip[0, 2 * (W + 4)].tolist() == [2, 2, 2]
+    grid = pr.tile_frames(frames, columns=3, pad=2)
+    assert grid.shape == (2 * H + 2, 3 * W + 2 * 2, 3)
+    assert grid[H + 2, W + 2].tolist() == [4, 4, 4] and grid[-1, -1].tolist() == [255] * 3
+    with pytest.raises(ValueError, match="one size"):
+        pr.tile_frames([frames[0], np.zeros((H, W + 1, 3), dtype=np.uint8)])
+
+
+def test_highest_flight_is_chosen() -> None:
+    heights = two_jumps()
+    assert pr.find_flights(heights > 0) == [(20, 30), (50, 65)]
+    assert pr.highest_flight(heights, heights > 0) == (50, 65)
+    assert pr.jump_window(heights, heights > 0, margin=5) == (45, 71, 50)
+    assert pr.highest_flight(heights, np.zeros(100, dtype=bool)) is None
+    np.testing.assert_array_equal(pr.pick_frames(45, 71, 6), [45, 50, 55, 60, 65, 70])
+
+
+def test_record_jump_renders_the_highest_jump() -> None:
+    clip = pr.record_jump(FakeEnv(two_jumps()), fake_policy, seconds=2.0, frames=6, margin_s=0.1, movie=True)
+    shown = [int(frame[-1, -1, 0]) for frame in clip.strip]  # corner below the label
+    assert shown == [45, 50, 55, 60, 65, 70]
+    assert len(clip.movie) == 71 - 45
+    assert clip.apex == pytest.approx(two_jumps()[50:65].max())
+
+
+def test_filmstrip_command_with_fake_modules(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    env_module = types.ModuleType("ranger_env")
+    made: list[dict[str, object]] = []
+
+    def make_env(**kwargs: object) -> FakeEnv:
+        made.append(kwargs)
+        return FakeEnv(two_jumps())
+
+    env_module.RangerJumpEnv = make_env
+    policy_module = types.ModuleType("ppo_jump")
+    config = {"legs": 1, "t_a": 50.0, "seed": 3, "env_kwargs": {"control_hz": 50}}
+    policy_module.load_policy = lambda path: (fake_policy, config)
+    monkeypatch.setitem(sys.modules, "ranger_env", env_module)
+    monkeypatch.setitem(sys.modules, "ppo_jump", policy_module)
+    checkpoint = tmp_path / "step_30000000.pt"
+    checkpoint.write_bytes(b"fake")
+    strip, gif = tmp_path / "strip.png", tmp_path / "jump.gif"
+    argv = ["filmstrip", str(checkpoint), "--out", str(strip), "--gif", str(gif), "--seconds", "2"]
+    code, out, err = run_main([*argv, "--frames", "4"])
+    assert code == 0, err
+    with Image.open(strip) as image:
+        assert image.size == (4 * W + 3 * 4, H)
+    with Image.open(gif) as image:
+        # the default 0.2 s margin around take-off (50) and landing (65); 50 Hz: none dropped
+        assert image.n_frames == 76 - 40 and image.size == (W, H)
+    assert "apex 0.300 m" in out
+    assert made == [  # the run's own env settings, as long as the test
+        {"legs": 1, "torque_limit": 50.0, "render_mode": "rgb_array", "control_hz": 50, "max_episode_seconds": 2.0}
+    ]
+
+
+def test_rows_cut_off_mid_write_are_dropped(plotted: tuple[Path, int, str, str]) -> None:
+    run = pr.load_run(plotted[0] / "one_leg_100_s0")
+    assert pr.table_length(run.train) == 40 and run.train["global_step"][-1] == 30 * M
+    np.testing.assert_array_equal(run.eval["global_step"], np.arange(5, 31, 5) * M)
+
+
+def test_training_figure_names_stay_unique(tmp_path: Path) -> None:
+    runs = [pr.load_run(write_run(tmp_path / g / "s0", iterations=2)) for g in ("a", "b/c")]
+    runs.append(pr.load_run(write_run(tmp_path / "x y", iterations=2)))
+    assert pr.training_stems(runs, tmp_path) == ["train_a_s0", "train_b_c_s0", "train_x_y"]

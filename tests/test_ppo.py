@@ -1,0 +1,298 @@
+"""ppo_jump.py end to end: files, curriculum switch, resume, determinism, bad input, and PPO itself."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import ppo_jump  # noqa: E402
+
+TINY = dict(num_envs=4, num_steps=128, num_minibatches=2, update_epochs=2, eval_seconds=0.3, tensorboard=False)
+
+
+def tiny_args(tmp_path: Path, **kw) -> ppo_jump.Args:
+    return ppo_jump.Args(**{"results_dir": str(tmp_path), "num_workers": 0, **TINY, **kw})
+
+
+def rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def run_cli(*flags: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "ppo_jump.py"), *flags], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)  # fmt: skip
+
+
+# ---------------------------------------------------------------- what a run writes
+@pytest.mark.parametrize("legs, t_e", [(1, None), (1, 100.0), (2, 100.0)], ids=["plain", "curriculum", "two_legs"])
+def test_tiny_run_writes_every_file(tmp_path, legs, t_e):
+    args = tiny_args(tmp_path, legs=legs, t_a=50.0, t_e=t_e, curriculum_steps=1024, total_timesteps=2048,
+                     save_every=1024, tensorboard=True)  # fmt: skip
+    run_dir = ppo_jump.train(args)
+    assert run_dir.name == (f"{legs}leg_te100_ta50_s1" if t_e else f"{legs}leg_ta50_s1")
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["legs"] == legs and config["t_a"] == 50.0 and config["curriculum"] == (t_e is not None)
+    assert config["git_commit"] and config["versions"]["torch"].startswith("2.13")
+    train = rows(run_dir / "train.csv")
+    assert list(train[0]) == ppo_jump.TRAIN_COLUMNS
+    assert [int(r["global_step"]) for r in train] == [512, 1024, 1536, 2048]
+    evals = rows(run_dir / "eval.csv")
+    assert list(evals[0]) == ppo_jump.EVAL_COLUMNS
+    assert [int(r["global_step"]) for r in evals] == [0, 1024, 2048]
+    assert all(float(r["torque_limit"]) == 50.0 for r in evals)  # every jump test at T_A
+    ckpts = sorted(p.name for p in (run_dir / "checkpoints").iterdir())
+    assert ckpts == ["ckpt_000000000.pt", "ckpt_000001024.pt", "ckpt_000002048.pt"]
+    assert list(run_dir.glob("events.out.tfevents.*"))
+    for r in train:
+        for col in ("value_loss", "policy_loss", "approx_kl", "sps", "jump_height_max"):
+            assert np.isfinite(float(r[col])), col
+
+
+def test_curriculum_switch_at_the_right_step_for_every_env(tmp_path, monkeypatch):
+    seen = {"steps": 0, "switch": []}
+    step, set_limit = ppo_jump.VecEnv.step, ppo_jump.VecEnv.set_torque_limit
+
+    def counting_step(self, actions):
+        seen["steps"] += self.num_envs
+        return step(self, actions)
+
+    def recording_set_limit(self, t):
+        limits = set_limit(self, t)
+        seen["switch"].append((seen["steps"], t, limits))
+        return limits
+
+    monkeypatch.setattr(ppo_jump.VecEnv, "step", counting_step)
+    monkeypatch.setattr(ppo_jump.VecEnv, "set_torque_limit", recording_set_limit)
+    args = tiny_args(tmp_path, t_e=120.0, t_a=40.0, curriculum_steps=1000, total_timesteps=2048, save_every=10**6)
+    run_dir = ppo_jump.train(args)
+    assert seen["switch"] == [(1000, 40.0, [40.0] * 4)]  # once, after exactly 1000 steps, every env
+    train = rows(run_dir / "train.csv")
+    assert [(r["stage"], float(r["torque_limit"])) for r in train] == [("1", 120.0), ("2", 40.0), ("2", 40.0),
+                                                                      ("2", 40.0)]  # fmt: skip
+
+
+def test_vec_env_workers_switch_every_env(tmp_path):
+    envs = ppo_jump.VecEnv(6, 2, 1, 100.0, {}, seed=0)
+    try:
+        obs = envs.reset()
+        assert obs.shape == (6, 75)
+        assert envs.set_torque_limit(33.0) == [33.0] * 6
+        out = envs.step(np.zeros((6, 6), np.float32))
+        assert out[0].shape == (6, 75) and out[1].shape == (6,)
+    finally:
+        envs.close()
+
+
+# ---------------------------------------------------------------- reproducibility
+def test_same_seed_same_train_csv(tmp_path):
+    dirs = []
+    for name in ("a", "b"):
+        args = tiny_args(tmp_path / name, num_workers=2, t_e=100.0, curriculum_steps=1024, total_timesteps=2048,
+                         save_every=1024)  # fmt: skip
+        dirs.append(ppo_jump.train(args))
+
+    def content(run_dir):
+        return [
+            {k: v for k, v in r.items() if k not in ppo_jump.WALL_CLOCK_COLUMNS} for r in rows(run_dir / "train.csv")
+        ]
+
+    assert content(dirs[0]) == content(dirs[1])
+    assert rows(dirs[0] / "eval.csv") == rows(dirs[1] / "eval.csv")
+    other = ppo_jump.train(tiny_args(tmp_path / "c", seed=2, t_e=100.0, curriculum_steps=1024, total_timesteps=2048,
+                                     save_every=1024))  # fmt: skip
+    assert content(other) != content(dirs[0])
+
+
+# ---------------------------------------------------------------- interruption
+CLI_RUN = ["--legs", "1", "--t-a", "60", "--total-timesteps", "8192", "--save-every", "1024", "--num-envs", "4",
+           "--num-steps", "128", "--num-minibatches", "2", "--update-epochs", "2", "--eval-seconds", "0.3",
+           "--num-workers", "0", "--no-tensorboard"]  # fmt: skip
+
+
+def start_cli(tmp_path: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(ROOT / "ppo_jump.py"), *CLI_RUN, "--results-dir", str(tmp_path),
+                             *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)  # fmt: skip
+
+
+def wait_for_rows(path: Path, n: int, proc: subprocess.Popen, timeout: float = 60.0) -> None:
+    end = time.time() + timeout
+    while time.time() < end:
+        if path.exists() and len(rows(path)) >= n:
+            return
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.05)
+    raise AssertionError(f"{path} never reached {n} rows")
+
+
+def test_killed_run_resumes_without_duplicate_or_missing_rows(tmp_path):
+    run_dir = tmp_path / "1leg_ta60_s1"
+    proc = start_cli(tmp_path)
+    wait_for_rows(run_dir / "eval.csv", 3, proc)  # step 0 and two checkpoints
+    time.sleep(0.3)  # die somewhere in the middle of the next iterations
+    proc.kill()  # kill -9: no chance to clean up
+    proc.wait()
+    before = [int(r["global_step"]) for r in rows(run_dir / "train.csv")]
+    assert before[-1] < 8192, "the run finished before it was killed; make it longer"
+
+    again = run_cli(*CLI_RUN, "--results-dir", str(tmp_path), "--resume")
+    assert again.returncode == 0, again.stderr
+    assert [int(r["global_step"]) for r in rows(run_dir / "train.csv")] == list(range(512, 8193, 512))
+    eval_steps = [int(r["global_step"]) for r in rows(run_dir / "eval.csv")]
+    assert eval_steps == sorted(set(eval_steps)) and eval_steps[0] == 0 and eval_steps[-1] == 8192
+    assert set(range(0, 8193, 1024)) <= set(eval_steps)
+    config = json.loads((run_dir / "config.json").read_text())
+    assert len(config["resumed"]) == 1
+
+
+def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(tmp_path):
+    run_dir = tmp_path / "1leg_ta60_s1"
+    proc = start_cli(tmp_path)
+    wait_for_rows(run_dir / "train.csv", 1, proc)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0, err
+    assert "stopped at step" in out and "Traceback" not in err
+    last_row = int(rows(run_dir / "train.csv")[-1]["global_step"])
+    assert (run_dir / "checkpoints" / f"ckpt_{last_row:09d}.pt").exists()
+    assert int(rows(run_dir / "eval.csv")[-1]["global_step"]) == last_row
+
+
+def test_existing_run_is_not_overwritten(tmp_path):
+    ppo_jump.train(tiny_args(tmp_path, total_timesteps=512, save_every=512))
+    with pytest.raises(ppo_jump.UsageError, match="--resume"):
+        ppo_jump.train(tiny_args(tmp_path, total_timesteps=512, save_every=512))
+
+
+# ---------------------------------------------------------------- bad input: one line, exit 2
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--legs", "3"], "--legs must be 1 or 2"),
+        (["--t-a", "0"], "--t-a must be"),
+        (["--t-a", "-10"], "--t-a must be"),
+        (["--t-a", "50", "--t-e", "30"], "--t-e must be >= --t-a"),
+        (["--t-a", "50", "--t-e", "100", "--curriculum-steps", "500", "--total-timesteps", "500"],
+         "--curriculum-steps must lie between"),
+        (["--env-kwargs", '{"k_hh": 1}'], "unknown argument"),
+        (["--env-kwargs", "not json"], "must be a JSON object"),
+        (["--jump-test", "/nonexistent/ckpt.pt"], "does not exist"),
+    ],
+)  # fmt: skip
+def test_bad_input_is_one_line_and_exit_2(tmp_path, flags, message):
+    r = run_cli(*flags, "--results-dir", str(tmp_path))
+    assert r.returncode == 2
+    assert message in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_corrupt_checkpoint_is_reported(tmp_path):
+    bad = tmp_path / "ckpt_000000512.pt"
+    bad.write_bytes(b"not a checkpoint at all")
+    r = run_cli("--jump-test", str(bad))
+    assert r.returncode == 2 and "corrupt" in r.stderr and "Traceback" not in r.stderr
+    run_dir = tmp_path / "runs" / "1leg_ta60_s1"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    (run_dir / "checkpoints" / bad.name).write_bytes(b"\x80\x02garbage")
+    r = run_cli(*CLI_RUN, "--results-dir", str(tmp_path / "runs"), "--resume")
+    assert r.returncode == 2 and "corrupt" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_jump_test_cli_on_a_checkpoint(tmp_path):
+    run_dir = ppo_jump.train(tiny_args(tmp_path, total_timesteps=512, save_every=512))
+    gif = tmp_path / "jump.gif"
+    r = run_cli("--jump-test", str(run_dir / "checkpoints" / "ckpt_000000512.pt"), "--eval-seconds", "0.4",
+                "--gif", str(gif))  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    result = json.loads(r.stdout.splitlines()[0])
+    assert set(result) >= {"max_jump_height", "max_foot_clearance", "airtime", "num_jumps", "fell"}
+    assert gif.stat().st_size > 1000
+
+
+# ---------------------------------------------------------------- PPO on tasks with known answers
+class CopyTargetEnv(gym.Env):
+    """The best action copies the observation: reward 1 - |a - x|^2, a new random x every step."""
+
+    def __init__(self, legs=1, torque_limit=1.0, render_mode=None, max_episode_seconds=0.2, **_):
+        self.observation_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+        self.action_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+        self.control_dt, self.max_steps, self.torque_limit = 0.02, round(max_episode_seconds / 0.02), torque_limit
+
+    def set_torque_limit(self, t):
+        self.torque_limit = t
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t, self.x = 0, self.np_random.uniform(-1, 1, 2).astype(np.float32)
+        return self.x.copy(), {"jump_height": 0.0, "foot_clearance": 0.0, "airborne": False}
+
+    def step(self, action):
+        reward = 1.0 - float(np.sum((np.clip(action, -1, 1) - self.x) ** 2))
+        self.t += 1
+        self.x = self.np_random.uniform(-1, 1, 2).astype(np.float32)
+        info = {"jump_height": 0.0, "foot_clearance": 0.0, "airborne": False}
+        return self.x.copy(), reward, False, self.t >= self.max_steps, info
+
+    def render(self):
+        return None
+
+
+class ConstantRewardEnv(CopyTargetEnv):
+    """Reward 1 every step, the same observation, and a time limit of 2 steps: the value of the
+    state is 1 / (1 - gamma) only if the time limit is bootstrapped, not treated as a terminal state."""
+
+    def step(self, action):
+        self.t += 1
+        info = {"jump_height": 0.0, "foot_clearance": 0.0, "airborne": False}
+        return np.zeros(2, np.float32), 1.0, False, self.t >= self.max_steps, info
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = super().reset(seed=seed)
+        return np.zeros(2, np.float32), info
+
+
+def test_ppo_learns_to_copy_its_observation(tmp_path):
+    args = tiny_args(tmp_path, num_envs=8, num_steps=64, num_minibatches=4, update_epochs=10, learning_rate=3e-3,
+                     total_timesteps=30 * 512, save_every=10**6, init_log_std=-0.5)  # fmt: skip
+    run_dir = ppo_jump.train(args, make_env=CopyTargetEnv)
+    act, _ = ppo_jump.load_policy(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
+    xs = np.random.default_rng(0).uniform(-1, 1, (200, 2)).astype(np.float32)
+    mse = float(np.mean([(act(x) - x) ** 2 for x in xs]))
+    assert mse < 0.02, f"PPO did not learn the identity (mse {mse:.3f}; doing nothing scores 0.33)"
+
+
+def test_time_limit_is_bootstrapped(tmp_path):
+    gamma = 0.9
+    args = tiny_args(tmp_path, num_envs=4, num_steps=32, num_minibatches=2, update_epochs=10, learning_rate=3e-3,
+                     total_timesteps=60 * 128, save_every=10**6, gamma=gamma, norm_reward=False, clip_vloss=False,
+                     env_kwargs=json.dumps({}), anneal_lr=False)  # fmt: skip
+    # episodes of 2 steps: without bootstrapping the value could not exceed 1 + gamma = 1.9
+    run_dir = ppo_jump.train(args, make_env=lambda **kw: ConstantRewardEnv(**{**kw, "max_episode_seconds": 0.04}))
+    ckpt = ppo_jump.load_checkpoint(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
+    agent = ppo_jump.agent_from_checkpoint(ckpt)
+    with torch.no_grad():
+        value = agent.get_value(agent.normalize(torch.zeros(1, 2))).item()
+    assert value > 5.0, f"value {value:.2f}: the time limit was treated as terminal (1/(1-gamma) = 10)"
+
+
+def test_checkpoint_loads_with_weights_only(tmp_path):
+    run_dir = ppo_jump.train(tiny_args(tmp_path, total_timesteps=512, save_every=512))
+    path = run_dir / "checkpoints" / "ckpt_000000512.pt"
+    ckpt = torch.load(path, weights_only=True)
+    assert ckpt["global_step"] == 512 and "obs_rms.mean" in ckpt["agent"]
+    assert not list((run_dir / "checkpoints").glob("*.tmp"))
+    assert os.path.getsize(path) > 10_000
