@@ -33,10 +33,10 @@ class Args:
     """which part to measure"""
     seconds: float = 5.0
     """seconds per measurement"""
-    num_envs: int = 16
-    """envs of the vectorised setup (the trainer's default)"""
-    num_workers: int = 2
-    """worker processes of the vectorised setup (the trainer's default)"""
+    num_envs: int = ppo_jump.Args.num_envs
+    """envs of the vectorised setup (default: the trainer's)"""
+    num_workers: int = ppo_jump.Args.num_workers
+    """worker processes besides the trainer process (default: the trainer's)"""
 
 
 def scripted_actions(env: RangerJumpEnv, mode: str, k: int) -> np.ndarray:
@@ -146,13 +146,15 @@ def main() -> None:
                     if k not in ("sps", "falls"):
                         print(f"    {k:38s} {v:6.1f} us per env step (with timers on)")
     if args.only in ("all", "vec"):
-        print(f"\n== vectorised: {args.num_envs} envs in {args.num_workers} worker processes ==")
+        print(f"\n== vectorised: {args.num_envs} envs, the trainer process and N worker processes ==")
         for legs in (1, 2):
-            scripted = bench_vec(legs, args.num_envs, args.num_workers, args.seconds, with_policy=False)
-            policy = bench_vec(legs, args.num_envs, args.num_workers, args.seconds, with_policy=True)
-            print(f"{legs} leg(s): scripted jumping {scripted:7,.0f} steps/s; untrained policy {policy:7,.0f} steps/s")
+            for workers in sorted({0, 1, 2, args.num_workers}):
+                scripted = bench_vec(legs, args.num_envs, workers, args.seconds, with_policy=False)
+                policy = bench_vec(legs, args.num_envs, workers, args.seconds, with_policy=True)
+                print(f"{legs} leg(s), N = {workers}: scripted jumping {scripted:7,.0f} steps/s; "
+                      f"with the untrained policy {policy:7,.0f} steps/s")  # fmt: skip
     if args.only in ("all", "train"):
-        print(f"\n== training end to end ({args.num_envs} envs, {args.num_workers} workers, PPO defaults) ==")
+        print(f"\n== training end to end ({args.num_envs} envs, N = {args.num_workers}, PPO defaults) ==")
         print("(target: training steps/s >= 75 % of rollout-only steps/s)")
         for legs in (1, 2):
             r = bench_train(legs, args.num_envs, args.num_workers)

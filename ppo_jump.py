@@ -73,8 +73,10 @@ class Args:
     # --- vectorised environments
     num_envs: int = 16
     """parallel environments"""
-    num_workers: int = 2
-    """worker processes holding num_envs/num_workers envs each; 0 steps every env in this process"""
+    num_workers: int = 1
+    """worker processes besides the trainer, which steps an equal share of the envs itself; 0: all in-process"""
+    update_threads: int = 2
+    """torch threads for the PPO update, while the env workers wait (the rollout uses one, beside them)"""
 
     # --- PPO (eq. (1)) hyperparameters
     num_steps: int = 256
@@ -153,11 +155,13 @@ def check_args(args: Args) -> dict[str, Any]:
             f"--curriculum-steps must lie between 0 and --total-timesteps ({args.total_timesteps}), "
             f"got {args.curriculum_steps}"
         )
-    for name in ("num_envs", "num_steps", "num_minibatches", "update_epochs", "save_every"):
+    for name in ("num_envs", "num_steps", "num_minibatches", "update_epochs", "save_every", "update_threads"):
         if getattr(args, name) <= 0:
             raise UsageError(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
-    if args.num_workers < 0 or args.num_workers > args.num_envs:
-        raise UsageError(f"--num-workers must be between 0 and --num-envs ({args.num_envs}), got {args.num_workers}")
+    if not 0 <= args.num_workers < args.num_envs:
+        raise UsageError(
+            f"--num-workers must be between 0 and --num-envs - 1 ({args.num_envs - 1}), got {args.num_workers}"
+        )
     if args.eval_seconds <= 0:
         raise UsageError(f"--eval-seconds must be > 0, got {args.eval_seconds}")
     if (args.num_envs * args.num_steps) % args.num_minibatches:
@@ -269,61 +273,50 @@ def _worker(conn, make_env, legs: int, torque_limit: float, env_kwargs: dict[str
 
 
 class VecEnv:
-    """num_envs RangerJumpEnvs split over worker processes, several per worker (PYBULLET.md: one env
-    per worker loses a third of the throughput to pipe round trips). num_workers=0: in-process."""
+    """num_envs envs in num_workers + 1 groups: one group is stepped by the trainer process itself while
+    each worker process steps another, so no core waits for the others (PYBULLET.md: one env per
+    worker process loses a third of the throughput to pipe round trips). num_workers=0: all in-process."""
 
     def __init__(self, num_envs: int, num_workers: int, legs: int, torque_limit: float, env_kwargs, seed: int,
                  make_env=RangerJumpEnv):  # fmt: skip
-        seeds = [seed + i for i in range(num_envs)]
-        probe = make_env(legs=legs, torque_limit=torque_limit, **env_kwargs)
-        self.single_observation_space, self.single_action_space = probe.observation_space, probe.action_space
-        self.control_dt = probe.control_dt
-        probe.close()
+        chunks = [c.tolist() for c in np.array_split(np.arange(seed, seed + num_envs), num_workers + 1)]
+        self.local = EnvGroup(make_env, legs, torque_limit, env_kwargs, chunks[0])
+        self.single_observation_space = self.local.envs[0].observation_space
+        self.single_action_space = self.local.envs[0].action_space
         self.num_envs = num_envs
-        if num_workers == 0:
-            self.groups, self.conns = [EnvGroup(make_env, legs, torque_limit, env_kwargs, seeds)], []
-            return
+        self.splits = np.cumsum([len(c) for c in chunks])[:-1]
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        chunks = np.array_split(np.array(seeds), num_workers)
-        self.groups, self.conns, self.procs = [], [], []
-        for chunk in chunks:
+        self.conns, self.procs = [], []
+        for chunk in chunks[1:]:
             parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_worker, args=(child, make_env, legs, torque_limit, env_kwargs, chunk.tolist()),
+            proc = ctx.Process(target=_worker, args=(child, make_env, legs, torque_limit, env_kwargs, chunk),
                                daemon=True)  # fmt: skip
             proc.start()
             child.close()
             self.conns.append(parent)
             self.procs.append(proc)
-        self.splits = np.cumsum([len(c) for c in chunks])[:-1]
 
-    def _call(self, cmd: str, per_group_args: list[tuple]) -> list:
-        if not self.conns:
-            return [getattr(self.groups[0], cmd)(*per_group_args[0])]
-        for conn, a in zip(self.conns, per_group_args):
+    def _call(self, cmd: str, args: list[tuple]) -> list:
+        """Run cmd on every group: the workers start first, the local group runs meanwhile."""
+        for conn, a in zip(self.conns, args[1:]):
             conn.send((cmd, a))
-        return [conn.recv() for conn in self.conns]
-
-    def _n(self) -> int:
-        return max(1, len(self.conns))
+        return [getattr(self.local, cmd)(*args[0]), *(conn.recv() for conn in self.conns)]
 
     def reset(self) -> np.ndarray:
-        return np.concatenate(self._call("reset", [()] * self._n()))
+        return np.concatenate(self._call("reset", [()] * (len(self.conns) + 1)))
 
     def step(self, actions: np.ndarray):
-        parts = [actions] if not self.conns else np.split(actions, self.splits)
-        out = self._call("step", [(p,) for p in parts])
+        out = self._call("step", [(part,) for part in np.split(actions, self.splits)])
         arrays = [np.concatenate([o[k] for o in out]) for k in range(6)]
         episodes = [e for o in out for e in o[6]]
         return (*arrays, episodes)
 
     def set_torque_limit(self, t: float) -> list[float]:
         """Every env's limit becomes t; returns the limits the envs report back."""
-        return [x for part in self._call("set_torque_limit", [(t,)] * self._n()) for x in part]
+        return [x for part in self._call("set_torque_limit", [(t,)] * (len(self.conns) + 1)) for x in part]
 
     def close(self) -> None:
-        if not self.conns:
-            self.groups[0].close()
-            return
+        self.local.close()
         for conn in self.conns:
             try:
                 conn.send(("close", ()))
@@ -601,7 +594,7 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
     ckpt_dir.mkdir(parents=True, exist_ok=True)
 
     # Reproducibility: same seed and flags, same numbers (on the same machine).
-    torch.set_num_threads(1)  # the env workers own the cores
+    torch.set_num_threads(1)  # during rollouts the env workers own the other cores
     torch.manual_seed(args.seed)  # the only random numbers of the trainer: sampling and minibatches
     torch.use_deterministic_algorithms(True)
 
@@ -686,7 +679,7 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
     what = (f"curriculum {t_e:g} -> {args.t_a:g} N·m at {args.curriculum_steps:,} steps" if args.curriculum
             else f"plain training at {args.t_a:g} N·m")  # fmt: skip
     print(f"run {run_dir}: {args.legs} leg(s), {what}, {args.total_timesteps:,} steps, "
-          f"{args.num_envs} envs in {args.num_workers} workers", flush=True)  # fmt: skip
+          f"{args.num_envs} envs in {args.num_workers + 1} processes", flush=True)  # fmt: skip
     start_time, start_step = time.time(), global_step
     next_save = (global_step // args.save_every + 1) * args.save_every
     tty = sys.stdout.isatty()
@@ -728,6 +721,7 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
                 heights.append(height)
 
             update_start = time.time()
+            torch.set_num_threads(args.update_threads)  # the workers are idle until the next rollout
             # GAE
             with torch.no_grad():
                 next_value = agent.get_value(agent.normalize(next_obs_raw)).reshape(1, -1)
@@ -780,6 +774,7 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
             # the normaliser moves after the update, so rollout and update saw the same inputs
             agent.obs_rms.update(raw_obs_buf.reshape(-1, obs_dim))
 
+            torch.set_num_threads(1)
             update_seconds = time.time() - update_start
             y_pred, y_true = b_values.numpy(), b_returns.numpy()
             var_y = np.var(y_true)
