@@ -143,10 +143,34 @@ class Run:
     commit: str
     train: Table = field(repr=False)
     eval: Table = field(repr=False)
+    settings: tuple[tuple[str, str], ...] = ()  # every other setting that makes runs different experiments
 
     @property
     def experiment(self) -> Experiment:
         return Experiment(self.legs, self.t_e, self.t_a, self.curriculum_steps)
+
+
+# config.json keys that do not change what a run learns (or that `Run` holds already): runs that
+# differ only in these are seeds of one experiment.
+NOT_SETTINGS = {
+    "legs", "t_a", "t_e", "curriculum_steps", "curriculum", "seed", "run_name", "results_dir", "resume",
+    "tensorboard", "git_commit", "command", "versions", "machine", "resumed", "jump_test", "gui", "gif",
+    "num_workers", "update_threads", "save_every", "batch_size", "minibatch_size", "num_iterations",
+}  # fmt: skip
+
+
+def run_settings(config: dict[str, Any]) -> tuple[tuple[str, str], ...]:
+    """The other settings of a run as sorted (name, value) pairs; env_kwargs are spread out."""
+    out = {k: v for k, v in config.items() if k not in NOT_SETTINGS and k != "env_kwargs"}
+    env_kwargs = config.get("env_kwargs")
+    if isinstance(env_kwargs, str):
+        try:
+            env_kwargs = json.loads(env_kwargs)
+        except json.JSONDecodeError:
+            env_kwargs = {"env_kwargs": env_kwargs}
+    if isinstance(env_kwargs, dict):
+        out.update(env_kwargs)
+    return tuple(sorted((k, json.dumps(v, sort_keys=True)) for k, v in out.items()))
 
 
 def _number(config: dict[str, Any], key: str) -> float:
@@ -184,6 +208,7 @@ def load_run(folder: Path) -> Run:
         commit=str(config.get("git_commit") or "unknown"),
         train=read_csv_table(folder / TRAIN_FILE),
         eval=read_csv_table(folder / EVAL_FILE),
+        settings=run_settings(config),
     )
 
 
@@ -233,6 +258,7 @@ class Experiment(NamedTuple):
     t_e: float | None  # None for plain training
     t_a: float
     curriculum_steps: int
+    variant: str = ""  # the settings that set it apart from experiments of the same limits, if any
 
     @property
     def is_curriculum(self) -> bool:
@@ -240,19 +266,27 @@ class Experiment(NamedTuple):
 
     @property
     def label(self) -> str:
-        """The paper's names: "50 Nm", "100→50 Nm (curriculum)"."""
-        if self.t_e is None:
-            return f"{self.t_a:g} Nm"
-        return f"{self.t_e:g}→{self.t_a:g} Nm (curriculum)"
+        """The paper's names: "50 Nm", "100→50 Nm (curriculum)", plus the variant if there is one."""
+        name = f"{self.t_a:g} Nm" if self.t_e is None else f"{self.t_e:g}→{self.t_a:g} Nm (curriculum)"
+        return f"{name} [{self.variant}]" if self.variant else name
 
-    def sort_key(self) -> tuple[bool, float, float, int]:
-        return (self.is_curriculum, self.t_a, self.t_e or 0.0, self.curriculum_steps)
+    def sort_key(self) -> tuple[bool, float, float, int, str]:
+        return (self.is_curriculum, self.t_a, self.t_e or 0.0, self.curriculum_steps, self.variant)
 
 
 def group_runs(runs: Iterable[Run]) -> dict[Experiment, list[Run]]:
-    groups: dict[Experiment, list[Run]] = {}
+    """Runs that differ only by seed form one experiment. Experiments with the same limits but other
+    settings (reward constants, PPO hyperparameters) are kept apart and named by what differs."""
+    by_settings: dict[tuple[Experiment, tuple], list[Run]] = {}
     for run in runs:
-        groups.setdefault(run.experiment, []).append(run)
+        by_settings.setdefault((run.experiment, run.settings), []).append(run)
+    groups: dict[Experiment, list[Run]] = {}
+    for (base, settings), members in by_settings.items():
+        rivals = [dict(st) for (b, st) in by_settings if b == base]
+        mine = dict(settings)
+        differ = sorted(k for k in set().union(*rivals) if len({r.get(k) for r in rivals}) > 1)
+        variant = ", ".join(f"{k}={mine.get(k, '-')}" for k in differ)
+        groups[base._replace(variant=variant)] = members
     return dict(sorted(groups.items(), key=lambda item: (item[0].legs, item[0].sort_key())))
 
 

@@ -468,3 +468,14 @@ def test_training_figure_names_stay_unique(tmp_path: Path) -> None:
     runs = [pr.load_run(write_run(tmp_path / g / "s0", iterations=2)) for g in ("a", "b/c")]
     runs.append(pr.load_run(write_run(tmp_path / "x y", iterations=2)))
     assert pr.training_stems(runs, tmp_path) == ["train_a_s0", "train_b_c_s0", "train_x_y"]
+
+
+def test_runs_with_other_settings_are_other_experiments(tmp_path: Path) -> None:
+    for name, seed, extra in (("a", 1, {}), ("b", 2, {}), ("c", 1, {"gamma": 0.995, "env_kwargs": {"p_fall": 200}})):
+        folder = write_run(tmp_path / name, t_a=100.0, seed=seed)
+        config = json.loads((folder / "config.json").read_text())
+        config.update({"gamma": 0.99, "env_kwargs": {}, "command": f"run {name}", "machine": name}, **extra)
+        (folder / "config.json").write_text(json.dumps(config))
+    groups = pr.group_runs(pr.load_runs(tmp_path))
+    sizes = sorted((e.label, len(runs)) for e, runs in groups.items())
+    assert sizes == [("100 Nm [gamma=0.99, p_fall=-]", 2), ("100 Nm [gamma=0.995, p_fall=200]", 1)]
