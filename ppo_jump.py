@@ -558,8 +558,11 @@ class StopFlag:
 
     def __init__(self) -> None:
         self.raised = False
-        signal.signal(signal.SIGINT, self._handler)
-        signal.signal(signal.SIGTERM, self._handler)
+        self._previous = {sig: signal.signal(sig, self._handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def restore(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
 
     def _handler(self, signum, frame) -> None:
         if self.raised:  # a second Ctrl-C: stop now
@@ -670,16 +673,17 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
     dones = torch.zeros((args.num_steps, args.num_envs))
     values = torch.zeros((args.num_steps, args.num_envs))
 
+    what = (f"curriculum {t_e:g} -> {args.t_a:g} N·m at {args.curriculum_steps:,} steps" if args.curriculum
+            else f"plain training at {args.t_a:g} N·m")  # fmt: skip
+    print(f"run {run_dir}: {args.legs} leg(s), {what}, {args.total_timesteps:,} steps, "
+          f"{args.num_envs} envs in {args.num_workers + 1} processes"
+          + (f", resumed at step {global_step:,}" if start_ckpt else ""), flush=True)  # fmt: skip
     stop = StopFlag()
     next_obs_raw = torch.as_tensor(envs.reset())
     next_done = torch.zeros(args.num_envs)
     disc_return = np.zeros(args.num_envs)
     if start_ckpt is None:
         checkpoint_and_test(0)
-    what = (f"curriculum {t_e:g} -> {args.t_a:g} N·m at {args.curriculum_steps:,} steps" if args.curriculum
-            else f"plain training at {args.t_a:g} N·m")  # fmt: skip
-    print(f"run {run_dir}: {args.legs} leg(s), {what}, {args.total_timesteps:,} steps, "
-          f"{args.num_envs} envs in {args.num_workers + 1} processes", flush=True)  # fmt: skip
     start_time, start_step = time.time(), global_step
     next_save = (global_step // args.save_every + 1) * args.save_every
     tty = sys.stdout.isatty()
@@ -696,7 +700,8 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
                     stage, limit = 2, args.t_a
                     if set(envs.set_torque_limit(limit)) != {limit}:
                         raise RuntimeError("an env did not take the new torque limit")
-                    print(f"\nstage 2 from step {global_step:,}: torque limit {t_e:g} -> {limit:g} N·m", flush=True)
+                    print(("\n" if tty else "") + f"stage 2 from step {global_step:,}: torque limit {t_e:g} -> "
+                          f"{limit:g} N·m", flush=True)  # fmt: skip
                 global_step += args.num_envs
                 raw_obs_buf[step] = next_obs_raw
                 obs_buf[step] = agent.normalize(next_obs_raw)
@@ -819,6 +824,7 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
                 print(f"stopped at step {global_step:,}; continue with the same flags and --resume", flush=True)
                 break
     finally:
+        stop.restore()
         envs.close()
         train_log.close()
         eval_log.close()
