@@ -496,7 +496,7 @@ def plot_training(run: Run, out_dir: Path, stem: str, smooth: int) -> list[Path]
     ax_ret.set(title="episodic return", ylabel="return per episode [-]")
 
     _plot_series(ax_height, steps, column(train, "jump_height_max"), smooth, "C3", "max in iteration")
-    _plot_series(ax_height, steps, column(train, "jump_height_mean"), smooth, "C0", "mean over episodes")
+    _plot_series(ax_height, steps, column(train, "jump_height_mean"), smooth, "C0", "mean over all steps")
     if table_length(run.eval):
         eval_steps, eval_heights = run.eval["global_step"] / 1e6, column(run.eval, "max_jump_height")
         ax_height.plot(eval_steps, eval_heights, "ks", markersize=5, label="eval: max in 30 s test at T_A")

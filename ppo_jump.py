@@ -80,7 +80,7 @@ class Args:
 
     # --- PPO (eq. (1)) hyperparameters
     num_steps: int = 256
-    """steps per env per rollout"""
+    """steps per env per rollout (batch = num_envs x num_steps)"""
     learning_rate: float = 3e-4
     """Adam learning rate at the start"""
     anneal_lr: bool = True
