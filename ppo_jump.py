@@ -20,6 +20,7 @@ import math
 import multiprocessing as mp
 import os
 import platform
+import shlex
 import signal
 import subprocess
 import sys
@@ -535,7 +536,7 @@ def run_config(args: Args, env_kwargs: dict[str, Any]) -> dict[str, Any]:
     cfg = asdict(args)
     cfg.update(
         run_name=args.run_name, env_kwargs=env_kwargs, curriculum=args.curriculum,
-        command="python " + " ".join(sys.argv), git_commit=git_commit(),
+        command="python " + shlex.join(sys.argv), git_commit=git_commit(),
         versions={"python": platform.python_version(), "torch": str(torch.__version__), "numpy": np.__version__,
                   "gymnasium": gym.__version__, "pybullet": pybullet.getAPIVersion()},
         machine=f"{platform.machine()} {os.cpu_count()} cpus",
