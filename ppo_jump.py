@@ -677,7 +677,7 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
     what = (f"curriculum {t_e:g} -> {args.t_a:g} N·m at {args.curriculum_steps:,} steps" if args.curriculum
             else f"plain training at {args.t_a:g} N·m")  # fmt: skip
     print(f"run {run_dir}: {args.legs} leg(s), {what}, {args.total_timesteps:,} steps, "
-          f"{args.num_envs} envs in {args.num_workers + 1} processes"
+          f"{args.num_envs} envs in {args.num_workers + 1} process(es)"
           + (f", resumed at step {global_step:,}" if start_ckpt else ""), flush=True)  # fmt: skip
     stop = StopFlag()
     next_obs_raw = torch.as_tensor(envs.reset())
