@@ -839,8 +839,11 @@ def jump_test_cli(args: Args) -> None:
     env_kwargs = cfg.get("env_kwargs", {})
     frames: list | None = [] if args.gif else None
     mode = "human" if args.gui else ("rgb_array" if args.gif else None)
-    result = jump_test(act, cfg["legs"], cfg["t_a"], args.eval_seconds, env_kwargs, seed=cfg["seed"],
-                       render_mode=mode, frames=frames)  # fmt: skip
+    try:
+        result = jump_test(act, cfg["legs"], cfg["t_a"], args.eval_seconds, env_kwargs, seed=cfg["seed"],
+                           render_mode=mode, frames=frames)  # fmt: skip
+    except ValueError as e:  # e.g. --gui without a display
+        raise UsageError(str(e)) from None
     print(json.dumps({"checkpoint": str(args.jump_test), "torque_limit": cfg["t_a"], **result}))
     if args.gif and frames:
         import imageio.v2 as imageio

@@ -198,6 +198,9 @@ class RangerJumpEnv(gym.Env):
             raise ValueError(f"legs must be 1 or 2, got {legs!r}")
         if render_mode not in (None, "human", "rgb_array"):
             raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got {render_mode!r}")
+        if render_mode == "human" and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+            # PyBullet's GUI would end the whole process with "cannot connect to X server"
+            raise ValueError("render_mode='human' needs a display and DISPLAY is not set; use 'rgb_array' instead")
         if physics_hz <= 0 or control_hz <= 0 or physics_hz % control_hz:
             raise ValueError(f"physics_hz ({physics_hz}) must be a positive multiple of control_hz ({control_hz})")
         if max_episode_seconds <= 0:

@@ -330,3 +330,11 @@ def test_bad_actions_and_limits():
     with pytest.raises(ValueError, match="torque_limit must be"):
         env.set_torque_limit(0)
     env.close()
+
+
+def test_gui_without_display_is_a_clear_error(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the DISPLAY check is for Linux")
+    with pytest.raises(ValueError, match="needs a display"):
+        RangerJumpEnv(render_mode="human")
