@@ -162,6 +162,8 @@ class RangerJumpEnv(gym.Env):
     | solver_iterations | 10 | PyBullet solver iterations (its default, 50, runs 1.5x slower; the open-loop |
     |                   |    | 100 N·m jump moves by < 2 % between them) |
     | max_joint_velocity | 200.0 | PyBullet's joint-speed clamp [rad/s] (its default is 100) |
+    | motor_no_load_speed | None | None: the paper's ideal torque source. A number w0 [rad/s]: a DC-motor |
+    |                     |      | line, the limit shrinks to T_max (1 - |q_dot| / w0), 0 at w0 and beyond |
     | friction | 1.0 | lateral friction of ground and feet |
     | render_size | (480, 360) | width, height of "rgb_array" images [px] |
     """
@@ -191,6 +193,7 @@ class RangerJumpEnv(gym.Env):
         reset_noise: float = 0.02,
         solver_iterations: int = 10,
         max_joint_velocity: float = 200.0,
+        motor_no_load_speed: float | None = None,
         friction: float = 1.0,
         render_size: tuple[int, int] = (480, 360),
     ) -> None:
@@ -214,6 +217,9 @@ class RangerJumpEnv(gym.Env):
         self.k_h, self.h_stimulus, self.h_penalty, self.v_max = k_h, h_stimulus, h_penalty, v_max
         self.k_a, self.p_fall, self.h_min, self.h_kmin = k_a, p_fall, h_min, h_kmin
         self.reset_noise, self.render_size = reset_noise, render_size
+        if motor_no_load_speed is not None and not motor_no_load_speed > 0:
+            raise ValueError(f"motor_no_load_speed must be None or > 0 rad/s, got {motor_no_load_speed!r}")
+        self.motor_no_load_speed = motor_no_load_speed
         self.substeps = physics_hz // control_hz
         self.control_dt = 1.0 / control_hz
         self.max_steps = int(round(max_episode_seconds * control_hz))
@@ -368,13 +374,14 @@ class RangerJumpEnv(gym.Env):
     def _pd_substeps(self, target: list[float], bound: list[float]) -> list[float]:
         """eq. (8): PD torque clipped to +-T_lim_i * T_max, recomputed every physics substep."""
         robot, joints, kp, kd = self._robot, self._joints, self.kp, self.kd
-        n = len(joints)
+        n, w0 = len(joints), self.motor_no_load_speed
         tau = [0.0] * n
         for _ in range(self.substeps):
             states = self._joint_states(robot, joints)
             for i in range(n):
-                t = kp[i] * (target[i] - states[i][0]) - kd[i] * states[i][1]
-                b = bound[i]
+                q, qd = states[i][0], states[i][1]
+                t = kp[i] * (target[i] - q) - kd[i] * qd
+                b = bound[i] if w0 is None else bound[i] * max(0.0, 1.0 - abs(qd) / w0)  # motor line
                 tau[i] = b if t > b else (-b if t < -b else t)
             self._motor(robot, joints, pb.TORQUE_CONTROL, forces=tau)
             self._step_sim()

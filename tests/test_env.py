@@ -198,6 +198,21 @@ def test_limit_change_takes_effect_next_step():
     env.close()
 
 
+def test_motor_line_limits_torque_at_speed():
+    env = RangerJumpEnv(legs=1, torque_limit=100.0, motor_no_load_speed=20.0)
+    sent = record_torques(env)
+    env.reset(seed=0)
+    c = {"physicsClientId": env._cid}
+    for k in range(60):
+        start = len(sent)
+        states = [pb.getJointState(env._robot, j, **c)[1] for j in env._joints]
+        env.step(scripted_jump(env, k * env.control_dt))
+        first = np.abs(sent[start])  # the first substep sees the joint speeds read just before it
+        assert np.all(first <= 100.0 * np.maximum(0.0, 1.0 - np.abs(states) / 20.0) + 1e-9)
+    assert open_loop_jump(1, 100.0, motor_no_load_speed=20.0)["jump_height"] < open_loop_jump(1, 100.0)["jump_height"]
+    env.close()
+
+
 # ---------------------------------------------------------------- rewards and episode end
 def test_reward_terms_in_info_sum_to_reward(env):
     env.reset(seed=1)
@@ -310,6 +325,7 @@ def test_reset_restores_the_same_start():
         ({"render_mode": "video"}, "render_mode must be"),
         ({"physics_hz": 500, "control_hz": 60}, "multiple of control_hz"),
         ({"init_pose_deg": (10, 30, 10)}, "outside the joint ranges"),
+        ({"motor_no_load_speed": 0.0}, "motor_no_load_speed must be"),
     ],
 )
 def test_bad_constructor_arguments(kwargs, match):
