@@ -4,6 +4,7 @@
     python benchmark.py --only env      # one env per robot, and where its step time goes
     python benchmark.py --only vec      # the trainer's vectorised envs, without and with the policy
     python benchmark.py --only train    # end-to-end training steps/s vs rollout-only steps/s
+    python benchmark.py --only openloop # how high the scripted open-loop jump goes (not a speed)
 
 The robot is kept standing or jumping (the scripted crouch-and-extend jump of ranger_env.py),
 never lying on the ground, which would be cheaper to simulate and flatter the numbers.
@@ -29,7 +30,7 @@ from ranger_env import RangerJumpEnv, scripted_jump
 
 @dataclass
 class Args:
-    only: Literal["all", "env", "vec", "train"] = "all"
+    only: Literal["all", "env", "vec", "train", "openloop"] = "all"
     """which part to measure"""
     seconds: float = 5.0
     """seconds per measurement"""
@@ -132,6 +133,20 @@ def bench_train(legs: int, num_envs: int, num_workers: int, iterations: int = 8)
     }
 
 
+def open_loop_height(legs: int, torque_limit: float, motor_no_load_speed: float | None) -> float:
+    """Apex of the reference point in the scripted crouch-and-extend jump [m]."""
+    env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, motor_no_load_speed=motor_no_load_speed)
+    env.reset(seed=0)
+    best = 0.0
+    for k in range(80):
+        _, _, term, _, info = env.step(scripted_jump(env, k * env.control_dt))
+        best = max(best, info["jump_height"])
+        if term:
+            break
+    env.close()
+    return best
+
+
 def main() -> None:
     args = tyro.cli(Args, description=__doc__)
     torch.set_num_threads(1)
@@ -153,6 +168,13 @@ def main() -> None:
                 policy = bench_vec(legs, args.num_envs, workers, args.seconds, with_policy=True)
                 print(f"{legs} leg(s), N = {workers}: scripted jumping {scripted:7,.0f} steps/s; "
                       f"with the untrained policy {policy:7,.0f} steps/s")  # fmt: skip
+    if args.only in ("all", "openloop"):
+        print("\n== scripted open-loop jump (ranger_env.scripted_jump): apex of h [m] ==")
+        for legs in (1, 2):
+            for w0 in (None, 30.0):
+                motor = "ideal torque source" if w0 is None else f"motor line, no-load speed {w0:g} rad/s"
+                heights = ", ".join(f"{t:g} N·m {open_loop_height(legs, t, w0):.2f} m" for t in (50.0, 100.0, 150.0))
+                print(f"{legs} leg(s), {motor}: {heights}")
     if args.only in ("all", "train"):
         print(f"\n== training end to end ({args.num_envs} envs, N = {args.num_workers}, PPO defaults) ==")
         print("(target: training steps/s >= 75 % of rollout-only steps/s)")
