@@ -156,6 +156,7 @@ NOT_SETTINGS = {
     "legs", "t_a", "t_e", "curriculum_steps", "curriculum", "seed", "run_name", "results_dir", "resume",
     "tensorboard", "git_commit", "command", "versions", "machine", "resumed", "jump_test", "gui", "gif",
     "num_workers", "update_threads", "save_every", "batch_size", "minibatch_size", "num_iterations",
+    "total_timesteps",  # a longer run of the same settings is the same experiment, drawn further
 }  # fmt: skip
 
 
@@ -421,7 +422,12 @@ def finish_height_axes(ax: Axes, title: str) -> None:
     ax.set_xlim(left=0)
     if ax.dataLim.y0 >= 0:  # heights start from the ground unless some run went below it
         ax.set_ylim(bottom=0)
-    ax.legend(loc="best")
+    labels = ax.get_legend_handles_labels()[1]
+    if max((len(label) for label in labels), default=0) > 40:  # variants: small print, under the axes
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), fontsize=6, ncol=1, frameon=False)
+        ax.figure.subplots_adjust(bottom=0.45, left=0.1)
+    else:
+        ax.legend(loc="best")
 
 
 def plot_torque_limits(
