@@ -425,7 +425,6 @@ def finish_height_axes(ax: Axes, title: str) -> None:
     labels = ax.get_legend_handles_labels()[1]
     if max((len(label) for label in labels), default=0) > 40:  # variants: small print, under the axes
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.2), fontsize=6, ncol=1, frameon=False)
-        ax.figure.subplots_adjust(bottom=0.45, left=0.1)
     else:
         ax.legend(loc="best")
 
