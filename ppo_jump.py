@@ -501,13 +501,16 @@ class CsvLog:
         self.file = open(path, "a", newline="")
         self.writer = csv.DictWriter(self.file, columns)
 
-    def _complete(self, row: dict[str, str | None]) -> bool:
-        return all(row.get(c) is not None for c in self.columns)
+    @staticmethod
+    def _complete(row: dict[str | None, str | None]) -> bool:
+        """False for a line cut short (a kill mid-write) or with extra fields; columns an older
+        version of this file did not have are fine and are left empty."""
+        return None not in row and all(v is not None for v in row.values())
 
     def _rewrite(self, rows: list[dict[str, str]]) -> None:
         tmp = self.path.with_name(self.path.name + ".tmp")
         with open(tmp, "w", newline="") as f:
-            w = csv.DictWriter(f, self.columns)
+            w = csv.DictWriter(f, self.columns, restval="", extrasaction="ignore")
             w.writeheader()
             w.writerows(rows)
         os.replace(tmp, self.path)
