@@ -202,18 +202,17 @@ class EpisodeStats:
         self.clear()
 
     def clear(self) -> None:
-        self.ret, self.length, self.max_height = 0.0, 0, -math.inf
+        self.ret, self.length = 0.0, 0
         self.terms = dict.fromkeys(self.TERMS, 0.0)
 
     def add(self, reward: float, info: dict[str, Any]) -> None:
         self.ret += reward
         self.length += 1
-        self.max_height = max(self.max_height, info["jump_height"])
         for k in self.terms:
             self.terms[k] += info.get(k, 0.0)
 
     def summary(self) -> dict[str, float]:
-        return {"return": self.ret, "length": self.length, "max_height": self.max_height, **self.terms}
+        return {"return": self.ret, "length": self.length, **self.terms}
 
 
 class EnvGroup:
