@@ -86,7 +86,7 @@ class Args:
     """Adam learning rate at the start"""
     anneal_lr: bool = True
     """anneal the learning rate linearly to 0 over the run"""
-    gamma: float = 0.99
+    gamma: float = 0.995
     """discount factor"""
     gae_lambda: float = 0.95
     """lambda of generalised advantage estimation"""
@@ -110,7 +110,7 @@ class Args:
     """stop an update's epochs early when the approximate KL exceeds this"""
     hidden: int = 128
     """units of each of the two hidden layers of actor and critic (ML-Agents' default)"""
-    init_log_std: float = 0.0
+    init_log_std: float = -0.5
     """initial log standard deviation of the Gaussian policy"""
     norm_reward: bool = True
     """scale rewards by a running std of the discounted return (kept in the checkpoint)"""

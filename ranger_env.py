@@ -94,9 +94,13 @@ class RangerJumpEnv(gym.Env):
     ## Control, eq. (8)
     At every physics substep: `T_PD = kp (q_target - q) - kd q_dot`, then
     `T = clip(T_PD, -share * T_max, share * T_max)`. |T| never exceeds share * T_max.
-    With `motor_no_load_speed` w0 set (default None, the paper's ideal torque source), the limit
-    is also multiplied by a DC-motor line, max(0, 1 - |q_dot| / w0). Caution: at 500 Hz that
-    line makes the open-loop 100 N·m jump 6 % higher than at 1 kHz (14 % above 2 kHz).
+    By default the limit is also multiplied by a DC-motor torque-speed line,
+    max(0, 1 - |q_dot| / w0) with w0 = `motor_no_load_speed` = 30 rad/s: a deviation from the
+    paper, whose motors are ideal torque sources (`motor_no_load_speed=None` gives those back).
+    With ideal sources PPO learns to fling the robot 2-3 m high and crash; the line keeps the
+    jumps near the paper's scale (results/exploration). Caution: the line is applied explicitly,
+    so it depends on the physics rate: the open-loop 100 N·m jump reaches 0.62 m at 500 Hz,
+    0.58 m at 1 kHz and 0.54 m at 2 and 4 kHz (ideal sources: 1.29 / 1.27 / 1.26 / 1.26 m).
 
     ## Observation Space
     `Box(-inf, inf, (75,))` for one leg, `(136,)` for two legs: eq. (2),
@@ -149,7 +153,7 @@ class RangerJumpEnv(gym.Env):
     | kp | (300, 300, 300, 300) | P gains of HAA, HFE, KFE, APD [N·m/rad]: 150 N·m at 0.5 rad error |
     | kd | (5, 5, 5, 0.5) | D gains [N·m·s/rad]; the 0.3 kg foot swings at about 0.002 kg·m², so a |
     |    |                | larger APD gain makes the explicit damping unstable at 500 Hz (chatter) |
-    | physics_hz | 500 | physics rate; 1 kHz changes open-loop jump heights by < 5 % |
+    | physics_hz | 500 | physics rate; with ideal sources 1 kHz changes open-loop jumps by < 5 % |
     | control_hz | 50 | policy rate; must divide physics_hz |
     | max_episode_seconds | 10.0 | episode time limit (truncation) |
     | k_h | 100.0 | height reward gain K_h |
@@ -157,16 +161,17 @@ class RangerJumpEnv(gym.Env):
     | h_penalty | -0.20 | h below which squatting is penalised [m] |
     | v_max | 1.0 | horizontal pelvis speed above which r_height is withheld [m/s] |
     | k_a | 0.05 | pelvis angular-velocity penalty gain K_a [1/(rad/s)] |
-    | p_fall | 10.0 | fall penalty P_fall |
-    | h_min | -0.40 | fall when h drops below this [m] (deepest crouch is about -0.3 m) |
+    | p_fall | 100.0 | fall penalty P_fall |
+    | h_min | -0.60 | fall when h drops below this [m]: the pelvis top (0.97 m standing) is then 0.37 m |
+    |       |       | above the ground. Landings from 1 m can sink below -0.4 m and recover |
     | h_kmin | 0.15 | fall when a knee is lower than this [m] (0.38 m standing) |
     | init_pose_deg | (10, -20, 10) | standing HFE, KFE, APD [deg]: slightly bent knees |
     | reset_noise | 0.02 | joint-angle noise at reset [rad] |
     | solver_iterations | 10 | PyBullet solver iterations (its default, 50, runs 1.5x slower; the open-loop |
     |                   |    | 100 N·m jump moves by < 2 % between them) |
     | max_joint_velocity | 200.0 | PyBullet's joint-speed clamp [rad/s] (its default is 100) |
-    | motor_no_load_speed | None | None: the paper's ideal torque source. A number w0 [rad/s]: a DC-motor |
-    |                     |      | line, the limit shrinks to T_max (1 - |q_dot| / w0), 0 at w0 and beyond |
+    | motor_no_load_speed | 30.0 | w0 [rad/s] of the DC-motor line: the limit shrinks to T_max (1 - |q_dot| / w0), |
+    |                     |      | 0 at w0 and beyond. None: the paper's ideal torque source |
     | friction | 1.0 | lateral friction of ground and feet |
     | render_size | (480, 360) | width, height of "rgb_array" images [px] |
     """
@@ -189,14 +194,14 @@ class RangerJumpEnv(gym.Env):
         h_penalty: float = -0.20,
         v_max: float = 1.0,
         k_a: float = 0.05,
-        p_fall: float = 10.0,
-        h_min: float = -0.40,
+        p_fall: float = 100.0,
+        h_min: float = -0.60,
         h_kmin: float = 0.15,
         init_pose_deg: tuple[float, float, float] = (10.0, -20.0, 10.0),
         reset_noise: float = 0.02,
         solver_iterations: int = 10,
         max_joint_velocity: float = 200.0,
-        motor_no_load_speed: float | None = None,
+        motor_no_load_speed: float | None = 30.0,
         friction: float = 1.0,
         render_size: tuple[int, int] = (480, 360),
     ) -> None:

@@ -183,7 +183,7 @@ def test_torque_never_exceeds_limit(legs):
 
 
 def test_limit_change_takes_effect_next_step():
-    env = RangerJumpEnv(legs=1, torque_limit=100.0)
+    env = RangerJumpEnv(legs=1, torque_limit=100.0, motor_no_load_speed=None)
     sent = record_torques(env)
     env.reset(seed=0)
     far = env.action_for((-50, 10, -50), 1.0)  # targets far from the pose: saturates every joint
@@ -209,7 +209,7 @@ def test_motor_line_limits_torque_at_speed():
         env.step(scripted_jump(env, k * env.control_dt))
         first = np.abs(sent[start])  # the first substep sees the joint speeds read just before it
         assert np.all(first <= 100.0 * np.maximum(0.0, 1.0 - np.abs(states) / 20.0) + 1e-9)
-    assert open_loop_jump(1, 100.0, motor_no_load_speed=20.0)["jump_height"] < open_loop_jump(1, 100.0)["jump_height"]
+    assert open_loop_jump(1, 100.0, motor_no_load_speed=20.0)["jump_height"] < open_loop_jump(1, 100.0, motor_no_load_speed=None)["jump_height"]
     env.close()
 
 
@@ -280,8 +280,10 @@ def test_open_loop_jump_leaves_ground_with_100nm_not_5nm():
 
 def test_halving_the_timestep_changes_jump_height_by_under_5_percent():
     # A clean jump (no tumbling): the apex then depends on the push-off, not on chaos in flight.
-    coarse = open_loop_jump(1, 100.0)["jump_height"]
-    fine = open_loop_jump(1, 100.0, physics_hz=1000)["jump_height"]
+    # The ideal torque source: the default motor line is applied explicitly and is not this
+    # accurate at 500 Hz (0.62 m against 0.58 m at 1 kHz; see RangerJumpEnv's docstring).
+    coarse = open_loop_jump(1, 100.0, motor_no_load_speed=None)["jump_height"]
+    fine = open_loop_jump(1, 100.0, physics_hz=1000, motor_no_load_speed=None)["jump_height"]
     assert coarse > 0.5
     assert abs(coarse - fine) / fine < 0.05
 
