@@ -3,6 +3,7 @@
     python plot_results.py results/                    # every figure, into results/figures/
     python plot_results.py results/ --out paper_figs   # somewhere else
     python plot_results.py filmstrip CHECKPOINT --out strip.png --gif jump.gif --frames 8
+    python plot_results.py table results/              # a Markdown table of the runs, for README
 
 Input: `FOLDER` is one run folder, or a folder whose children (or grandchildren) are run folders.
 A run folder holds `config.json` (at least "legs" and "t_a"; also "t_e", "curriculum_steps",
@@ -21,6 +22,10 @@ Seeds: runs sharing (legs, T_E, T_A, stage-1 steps) form one experiment, drawn a
 seeds with a shaded band (min-max by default, `--band std` for mean +- 1 sample std). Seeds whose
 checkpoint steps differ are linearly interpolated onto the union of their steps, restricted to the
 range every seed covers, so each point averages all n seeds and nothing is extrapolated.
+
+The table subcommand prints one row per run: its command, seed, steps, training wall time, the
+last jump test (max jump height, foot clearance, flights, fall), the best jump test, and the
+paper's number for that experiment.
 
 The filmstrip subcommand replays a checkpoint for one jump test, finds the flight with the highest
 apex, and tiles frames from just before take-off to just after landing (paper Fig. 5 and 7).
@@ -559,7 +564,8 @@ class PlotArgs:
     FOLDER is a run folder or a folder with run folders one or two levels down. Writes
     fig6a_one_leg_torque_limits, fig6b_one_leg_curriculum, fig6c_two_leg_curriculum and
     train_<run_name>, as PNG and PDF. For a filmstrip of one jump from a checkpoint, see
-    `python plot_results.py filmstrip --help`.
+    `python plot_results.py filmstrip --help`; for a Markdown table of the runs,
+    `python plot_results.py table --help`.
     """
 
     folder: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="FOLDER")]
@@ -599,6 +605,96 @@ def plot_folder(args: PlotArgs) -> int:
                     written += plot_training(run, out_dir, stem, args.smooth)
     if not written:
         raise InputError(f"nothing to plot: {len(runs)} run(s) in {root}, none with log rows yet")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
+# A Markdown table of the runs (for README)
+# ---------------------------------------------------------------------------------------------
+
+# The paper's max jump height after 30M steps (Sect. 5, Fig. 6) by (legs, T_E, T_A).
+PAPER_RESULTS = {
+    (1, None, 50.0): "0.226 m (Fig. 6a)",
+    (1, None, 100.0): "0.663 m (Fig. 6a)",
+    (1, None, 150.0): "0.920 m (Fig. 6a)",
+    (1, 100.0, 50.0): "0.391 m (Fig. 6b)",
+    (1, 150.0, 50.0): "+32 % over 50 N·m (Fig. 6b)",
+    (2, 100.0, 50.0): "0.254 m (Fig. 6c)",
+    (2, None, 50.0): "no stable jumping (Fig. 6c)",
+    (2, 150.0, 50.0): "no stable jumping (Fig. 6c)",
+}
+
+
+def training_seconds(train: Table) -> float:
+    """Training wall time over all sessions: wall_time restarts at 0 when a run resumes."""
+    wall = column(train, "wall_time")
+    wall = wall[np.isfinite(wall)]
+    if len(wall) == 0:
+        return math.nan
+    ends = np.flatnonzero(np.diff(wall) < 0)  # the last row of each session but the final one
+    return float(wall[ends].sum() + wall[-1])
+
+
+def describe_experiment(run: Run) -> str:
+    legs = "one leg" if run.legs == 1 else "two legs"
+    if run.t_e is None:
+        return f"{legs}, {run.t_a:g} N·m"
+    return f"{legs}, {run.t_e:g} → {run.t_a:g} N·m (switch at {run.curriculum_steps / 1e6:g}M)"
+
+
+def jump_test_text(eval_table: Table, row: int) -> str:
+    def cell(name: str) -> float:
+        return float(column(eval_table, name)[row])
+
+    fell = "fell" if cell("fell") > 0 else "no fall"
+    return (f"{cell('max_jump_height'):.2f} m, clearance {cell('max_foot_clearance'):.2f} m, "
+            f"{cell('num_jumps'):.0f} flights, {fell}")  # fmt: skip
+
+
+def run_table(runs: Sequence[Run], root: Path) -> str:
+    """One Markdown row per run, in the order of `runs`."""
+    lines = [
+        "| run | experiment | seed | steps | wall time | last jump test | best jump test (steps) | paper, 30M steps |"
+        " command |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for run in runs:
+        steps = column(run.train, "global_step")
+        seconds = training_seconds(run.train)
+        wall = "-" if math.isnan(seconds) else f"{seconds / 60:.0f} min"
+        n_eval = table_length(run.eval)
+        last = jump_test_text(run.eval, n_eval - 1) if n_eval else "-"
+        best = "-"
+        if n_eval:
+            heights = np.nan_to_num(column(run.eval, "max_jump_height"), nan=-math.inf)
+            i = int(np.argmax(heights))
+            best = f"{heights[i]:.2f} m ({column(run.eval, 'global_step')[i] / 1e6:.2f}M)"
+        paper = PAPER_RESULTS.get((run.legs, run.t_e, run.t_a), "-")
+        config = json.loads((run.folder / CONFIG_FILE).read_text(encoding="utf-8"))
+        command = str(config.get("command", "-")).replace("|", "\\|")
+        name = str(run.folder.relative_to(root)) if run.folder != root else run.name
+        lines.append(
+            f"| {name} | {describe_experiment(run)} | {run.seed if run.seed is not None else '-'} | "
+            f"{int(steps[-1]) if len(steps) else 0:,} | {wall} | {last} | {best} | {paper} | `{command}` |"
+        )
+    return "\n".join(lines)
+
+
+@dataclass
+class TableArgs:
+    """Print a Markdown table of the runs in FOLDER: command, seed, steps, wall time, jump tests."""
+
+    folder: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="FOLDER")]
+    """results folder to scan (one run, or run folders up to two levels below it)"""
+
+
+def print_table(args: TableArgs) -> int:
+    if not args.folder.is_dir():
+        raise InputError(f"{args.folder} is not a folder")
+    runs = load_runs(args.folder)
+    if not runs:
+        raise InputError(f"no run folders (with a readable {CONFIG_FILE}) in {args.folder}")
+    print(run_table(sorted(runs, key=lambda r: str(r.folder)), args.folder))
     return 0
 
 
@@ -848,6 +944,8 @@ def make_filmstrip(args: FilmstripArgs) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
+        if argv[:1] == ["table"]:
+            return print_table(tyro.cli(TableArgs, args=argv[1:], prog="plot_results.py table"))
         if argv[:1] == ["filmstrip"]:
             return make_filmstrip(tyro.cli(FilmstripArgs, args=argv[1:], prog="plot_results.py filmstrip"))
         return plot_folder(tyro.cli(PlotArgs, args=argv, prog="plot_results.py"))

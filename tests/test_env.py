@@ -209,7 +209,8 @@ def test_motor_line_limits_torque_at_speed():
         env.step(scripted_jump(env, k * env.control_dt))
         first = np.abs(sent[start])  # the first substep sees the joint speeds read just before it
         assert np.all(first <= 100.0 * np.maximum(0.0, 1.0 - np.abs(states) / 20.0) + 1e-9)
-    assert open_loop_jump(1, 100.0, motor_no_load_speed=20.0)["jump_height"] < open_loop_jump(1, 100.0, motor_no_load_speed=None)["jump_height"]
+    slow = open_loop_jump(1, 100.0, motor_no_load_speed=20.0)["jump_height"]
+    assert slow < open_loop_jump(1, 100.0, motor_no_load_speed=None)["jump_height"]
     env.close()
 
 

@@ -479,3 +479,32 @@ def test_runs_with_other_settings_are_other_experiments(tmp_path: Path) -> None:
     groups = pr.group_runs(pr.load_runs(tmp_path))
     sizes = sorted((e.label, len(runs)) for e, runs in groups.items())
     assert sizes == [("100 Nm [gamma=0.99, p_fall=-]", 2), ("100 Nm [gamma=0.995, p_fall=200]", 1)]
+
+
+# ---------------------------------------------------------------------------------------------
+# The Markdown table
+# ---------------------------------------------------------------------------------------------
+
+
+def test_training_seconds_add_up_over_resumed_sessions() -> None:
+    wall = np.array([10.0, 20.0, 30.0, 5.0, 15.0, np.nan, 25.0])  # resumed after the third row
+    assert pr.training_seconds({"global_step": np.arange(7.0), "wall_time": wall}) == 55.0
+
+
+def test_table_has_a_row_per_run_with_the_papers_number(tmp_path: Path) -> None:
+    write_run(tmp_path / "a_100", t_a=100.0, final_height=0.5, seed=3)
+    write_run(tmp_path / "b_100to50", t_e=100.0, t_a=50.0, curriculum_steps=10 * M)
+    code, out, err = run_main(["table", str(tmp_path)])
+    assert code == 0, err
+    rows = [line for line in out.splitlines() if line.startswith("| ")]
+    assert len(rows) == 4  # header, rule, two runs
+    a, b = rows[2].split(" | "), rows[3].split(" | ")
+    assert a[0] == "| a_100" and a[1] == "one leg, 100 N·m" and a[2] == "3" and a[3] == "30,000,000"
+    assert a[4] == "6 min"  # wall_time 0 ... 390 s
+    assert a[7] == "0.663 m (Fig. 6a)"
+    assert b[1] == "one leg, 100 → 50 N·m (switch at 10M)" and b[7] == "0.391 m (Fig. 6b)"
+
+
+def test_table_of_a_missing_folder_exits_2(tmp_path: Path) -> None:
+    code, _, err = run_main(["table", str(tmp_path / "nope")])
+    assert code == 2 and err.startswith("error: ")
