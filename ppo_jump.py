@@ -122,6 +122,9 @@ class Args:
     """with --jump-test: watch it in the PyBullet GUI"""
     gif: str | None = None
     """with --jump-test: save the test as a GIF at this path"""
+    test_seeds: int = 0
+    """with --jump-test: repeat the test from reset seeds 0 .. N-1 and print how many fell (how
+    reliable the policy is); 0: one test from the run's seed, as in eval.csv"""
 
     # --- derived at run time
     batch_size: int = field(default=0, init=False)
@@ -837,8 +840,22 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
 
 
 def jump_test_cli(args: Args) -> None:
+    if args.test_seeds < 0 or (args.test_seeds and (args.gui or args.gif)):
+        raise UsageError(f"--test-seeds must be >= 0 and goes without --gui and --gif, got {args.test_seeds}")
     act, cfg = load_policy(args.jump_test)
     env_kwargs = cfg.get("env_kwargs", {})
+    if args.test_seeds:
+        results = []
+        for seed in range(args.test_seeds):
+            results.append(jump_test(act, cfg["legs"], cfg["t_a"], args.eval_seconds, env_kwargs, seed=seed))
+            print(json.dumps({"checkpoint": str(args.jump_test), "torque_limit": cfg["t_a"], "seed": seed,
+                              **results[-1]}), flush=True)  # fmt: skip
+        fell = sum(r["fell"] for r in results)
+        jumps = [r["num_jumps"] for r in results]
+        print(f"{len(results) - fell} of {len(results)} tests without a fall; flights {min(jumps)}-{max(jumps)}; "
+              f"max jump height {min(r['max_jump_height'] for r in results):.3f}-"
+              f"{max(r['max_jump_height'] for r in results):.3f} m")  # fmt: skip
+        return
     frames: list | None = [] if args.gif else None
     mode = "human" if args.gui else ("rgb_array" if args.gif else None)
     try:

@@ -221,6 +221,15 @@ def test_jump_test_cli_on_a_checkpoint(tmp_path):
     result = json.loads(r.stdout.splitlines()[0])
     assert set(result) >= {"max_jump_height", "max_foot_clearance", "airtime", "num_jumps", "fell"}
     assert gif.stat().st_size > 1000
+    r = run_cli("--jump-test", str(run_dir / "checkpoints" / "ckpt_000000512.pt"), "--eval-seconds", "0.4",
+                "--test-seeds", "3")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert [json.loads(line)["seed"] for line in lines[:3]] == [0, 1, 2]
+    fell = sum(json.loads(line)["fell"] for line in lines[:3])
+    assert lines[3].startswith(f"{3 - fell} of 3 tests without a fall")
+    r = run_cli("--jump-test", str(run_dir / "checkpoints" / "ckpt_000000512.pt"), "--test-seeds", "-1")
+    assert r.returncode == 2 and r.stderr.startswith("error: --test-seeds") and "Traceback" not in r.stderr
 
 
 # ---------------------------------------------------------------- PPO on tasks with known answers
