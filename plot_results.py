@@ -34,6 +34,7 @@ apex, and tiles frames from just before take-off to just after landing (paper Fi
 from __future__ import annotations
 
 import csv
+import fnmatch
 import importlib
 import json
 import math
@@ -222,14 +223,17 @@ def _subfolders(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
 
 
-def find_run_folders(root: Path, skip: Path | None = None) -> list[Path]:
-    """`root` itself if it is a run, else run folders one or two levels below it."""
+def find_run_folders(root: Path, skip: Path | None = None, exclude: Sequence[str] = ()) -> list[Path]:
+    """`root` itself if it is a run, else run folders one or two levels below it.
+
+    `exclude`: names or glob patterns of `root`'s subfolders to leave out.
+    """
     if (root / CONFIG_FILE).exists():
         return [root]
     skip = skip.resolve() if skip is not None else None
     found = []
     for child in _subfolders(root):
-        if child.resolve() == skip:
+        if child.resolve() == skip or any(fnmatch.fnmatchcase(child.name, pattern) for pattern in exclude):
             continue
         if (child / CONFIG_FILE).exists():
             found.append(child)
@@ -241,10 +245,10 @@ def find_run_folders(root: Path, skip: Path | None = None) -> list[Path]:
     return found
 
 
-def load_runs(root: Path, skip: Path | None = None) -> list[Run]:
+def load_runs(root: Path, skip: Path | None = None, exclude: Sequence[str] = ()) -> list[Run]:
     """Every readable run under `root`; unreadable ones are reported and skipped."""
     runs = []
-    for folder in find_run_folders(root, skip):
+    for folder in find_run_folders(root, skip, exclude):
         try:
             runs.append(load_run(folder))
         except (InputError, OSError) as error:
@@ -578,6 +582,8 @@ class PlotArgs:
     """moving-average window for training curves, in PPO iterations (1: no smoothing)"""
     training_figures: bool = True
     """also draw one training-curve figure per run"""
+    exclude: tuple[str, ...] = ()
+    """subfolders of FOLDER to leave out, by name or glob pattern (e.g. exploration)"""
 
 
 def plot_folder(args: PlotArgs) -> int:
@@ -588,7 +594,7 @@ def plot_folder(args: PlotArgs) -> int:
     if not root.is_dir():
         raise InputError(f"{root} is not a folder")
     out_dir = args.out if args.out is not None else root / "figures"
-    runs = load_runs(root, skip=out_dir)
+    runs = load_runs(root, skip=out_dir, exclude=args.exclude)
     if not runs:
         raise InputError(f"nothing to plot: no run folders (with a readable {CONFIG_FILE}) in {root}")
     groups = group_runs(runs)
@@ -686,12 +692,14 @@ class TableArgs:
 
     folder: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="FOLDER")]
     """results folder to scan (one run, or run folders up to two levels below it)"""
+    exclude: tuple[str, ...] = ()
+    """subfolders of FOLDER to leave out, by name or glob pattern (e.g. exploration)"""
 
 
 def print_table(args: TableArgs) -> int:
     if not args.folder.is_dir():
         raise InputError(f"{args.folder} is not a folder")
-    runs = load_runs(args.folder)
+    runs = load_runs(args.folder, exclude=args.exclude)
     if not runs:
         raise InputError(f"no run folders (with a readable {CONFIG_FILE}) in {args.folder}")
     print(run_table(sorted(runs, key=lambda r: str(r.folder)), args.folder))

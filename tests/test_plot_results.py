@@ -508,3 +508,13 @@ def test_table_has_a_row_per_run_with_the_papers_number(tmp_path: Path) -> None:
 def test_table_of_a_missing_folder_exits_2(tmp_path: Path) -> None:
     code, _, err = run_main(["table", str(tmp_path / "nope")])
     assert code == 2 and err.startswith("error: ")
+
+
+def test_exclude_leaves_subfolders_out(tmp_path: Path) -> None:
+    write_run(tmp_path / "a_100", t_a=100.0)
+    write_run(tmp_path / "exploration" / "e1", t_a=100.0)
+    code, out, err = run_main(["table", str(tmp_path), "--exclude", "explor*"])
+    assert code == 0, err
+    assert "a_100" in out and "e1" not in out
+    code, out, _ = run_main(["table", str(tmp_path)])
+    assert "exploration/e1" in out
