@@ -679,9 +679,13 @@ def run_table(runs: Sequence[Run], root: Path) -> str:
         config = json.loads((run.folder / CONFIG_FILE).read_text(encoding="utf-8"))
         command = str(config.get("command", "-")).replace("|", "\\|")
         name = str(run.folder.relative_to(root)) if run.folder != root else run.name
+        done = int(steps[-1]) if len(steps) else 0
+        total = config.get("total_timesteps")
+        unfinished = isinstance(total, int) and done < total - config.get("batch_size", 0)
+        steps_text = f"{done:,} of {total:,} (unfinished)" if unfinished else f"{done:,}"
         lines.append(
             f"| {name} | {describe_experiment(run)} | {run.seed if run.seed is not None else '-'} | "
-            f"{int(steps[-1]) if len(steps) else 0:,} | {wall} | {last} | {best} | {paper} | `{command}` |"
+            f"{steps_text} | {wall} | {last} | {best} | {paper} | `{command}` |"
         )
     return "\n".join(lines)
 

@@ -505,6 +505,15 @@ def test_table_has_a_row_per_run_with_the_papers_number(tmp_path: Path) -> None:
     assert b[1] == "one leg, 100 → 50 N·m (switch at 10M)" and b[7] == "0.391 m (Fig. 6b)"
 
 
+def test_table_marks_unfinished_runs(tmp_path: Path) -> None:
+    write_run(tmp_path / "a", total=30 * M)
+    config = json.loads((tmp_path / "a" / "config.json").read_text())
+    (tmp_path / "a" / "config.json").write_text(json.dumps({**config, "total_timesteps": 40 * M}))
+    code, out, err = run_main(["table", str(tmp_path)])
+    assert code == 0, err
+    assert "| 30,000,000 of 40,000,000 (unfinished) |" in out
+
+
 def test_table_of_a_missing_folder_exits_2(tmp_path: Path) -> None:
     code, _, err = run_main(["table", str(tmp_path / "nope")])
     assert code == 2 and err.startswith("error: ")
