@@ -474,7 +474,9 @@ def test_runs_with_other_settings_are_other_experiments(tmp_path: Path) -> None:
     for name, seed, extra in (("a", 1, {}), ("b", 2, {}), ("c", 1, {"gamma": 0.995, "env_kwargs": {"p_fall": 200}})):
         folder = write_run(tmp_path / name, t_a=100.0, seed=seed)
         config = json.loads((folder / "config.json").read_text())
-        config.update({"gamma": 0.99, "env_kwargs": {}, "command": f"run {name}", "machine": name}, **extra)
+        # flags that only change speed or the command-line jump test do not make another experiment
+        config.update({"gamma": 0.99, "env_kwargs": {}, "command": f"run {name}", "machine": name,
+                       "update_threads": seed, "test_seeds": seed - 1, **extra})  # fmt: skip
         (folder / "config.json").write_text(json.dumps(config))
     groups = pr.group_runs(pr.load_runs(tmp_path))
     sizes = sorted((e.label, len(runs)) for e, runs in groups.items())
