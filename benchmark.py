@@ -25,7 +25,7 @@ import torch
 import tyro
 
 import ppo_jump
-from ranger_env import RangerJumpEnv, scripted_jump
+from ranger_env import RangerJumpEnv, open_loop_jump, scripted_jump
 
 
 @dataclass
@@ -133,20 +133,6 @@ def bench_train(legs: int, num_envs: int, num_workers: int, iterations: int = 8)
     }
 
 
-def open_loop_height(legs: int, torque_limit: float, motor_no_load_speed: float | None) -> float:
-    """Apex of the reference point in the scripted crouch-and-extend jump [m]."""
-    env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, motor_no_load_speed=motor_no_load_speed)
-    env.reset(seed=0)
-    best = 0.0
-    for k in range(80):
-        _, _, term, _, info = env.step(scripted_jump(env, k * env.control_dt))
-        best = max(best, info["jump_height"])
-        if term:
-            break
-    env.close()
-    return best
-
-
 def main() -> None:
     args = tyro.cli(Args, description=__doc__)
     torch.set_num_threads(1)
@@ -173,7 +159,8 @@ def main() -> None:
         for legs in (1, 2):
             for w0 in (None, 30.0):
                 motor = "ideal torque source" if w0 is None else f"motor line, no-load speed {w0:g} rad/s"
-                heights = ", ".join(f"{t:g} N·m {open_loop_height(legs, t, w0):.2f} m" for t in (50.0, 100.0, 150.0))
+                apex = {t: open_loop_jump(legs, t, motor_no_load_speed=w0)["jump_height"] for t in (50.0, 100.0, 150.0)}
+                heights = ", ".join(f"{t:g} N·m {h:.2f} m" for t, h in apex.items())
                 print(f"{legs} leg(s), {motor}: {heights}")
     if args.only in ("all", "train"):
         print(f"\n== training end to end ({args.num_envs} envs, N = {args.num_workers}, PPO defaults) ==")

@@ -536,6 +536,21 @@ def scripted_jump(env: RangerJumpEnv, t: float) -> np.ndarray:
     return env.action_for(stand, 0.5)
 
 
+def open_loop_jump(legs: int, torque_limit: float, **env_kwargs) -> dict[str, float]:
+    """Run `scripted_jump` for 1.6 s (or until a fall); the highest jump_height and foot_clearance [m]."""
+    env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_kwargs)
+    env.reset(seed=0)
+    best = {"jump_height": -math.inf, "foot_clearance": -math.inf}
+    for k in range(int(1.6 / env.control_dt)):
+        _, _, term, _, info = env.step(scripted_jump(env, k * env.control_dt))
+        for key in best:
+            best[key] = max(best[key], info[key])
+        if term:
+            break
+    env.close()
+    return best
+
+
 for _legs, _id in ((1, "RangerJump1Leg-v0"), (2, "RangerJump2Leg-v0")):
     if _id not in gym.registry:
         gym.register(_id, entry_point="ranger_env:RangerJumpEnv", kwargs={"legs": _legs})

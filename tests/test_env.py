@@ -18,7 +18,7 @@ sys.path.insert(0, str(ROOT / "urdf"))
 
 import build_urdf  # noqa: E402
 
-from ranger_env import RangerJumpEnv, obs_layout, scripted_jump  # noqa: E402
+from ranger_env import RangerJumpEnv, obs_layout, open_loop_jump, scripted_jump  # noqa: E402
 
 TABLE1_MASS = {"pelvis": 2.0, "hip": 1.0, "thigh": 6.4, "shank": 1.3, "foot": 0.3}
 TABLE1_RANGE_DEG = {"hfe": (-50, 50), "kfe": (-110, 10), "apd": (-50, 50), "left_haa": (-20, 0), "right_haa": (0, 20)}
@@ -260,20 +260,6 @@ def test_time_limit_truncates_not_terminates():
 
 
 # ---------------------------------------------------------------- jumping, seeding, accuracy
-def open_loop_jump(legs: int, torque_limit: float, **kwargs) -> dict[str, float]:
-    env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **kwargs)
-    env.reset(seed=0)
-    best = {"jump_height": -math.inf, "foot_clearance": -math.inf}
-    for k in range(int(1.6 / env.control_dt)):
-        _, _, term, _, info = env.step(scripted_jump(env, k * env.control_dt))
-        for key in best:
-            best[key] = max(best[key], info[key])
-        if term:
-            break
-    env.close()
-    return best
-
-
 def test_open_loop_jump_leaves_ground_with_100nm_not_5nm():
     assert open_loop_jump(1, 100.0)["foot_clearance"] > 0.05
     assert open_loop_jump(1, 5.0)["foot_clearance"] < 0.05
