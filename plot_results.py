@@ -150,6 +150,7 @@ class Run:
     train: Table = field(repr=False)
     eval: Table = field(repr=False)
     settings: tuple[tuple[str, str], ...] = ()  # every other setting that makes runs different experiments
+    config: dict[str, Any] = field(default_factory=dict, repr=False)  # config.json as read
 
     @property
     def experiment(self) -> Experiment:
@@ -216,6 +217,7 @@ def load_run(folder: Path) -> Run:
         train=read_csv_table(folder / TRAIN_FILE),
         eval=read_csv_table(folder / EVAL_FILE),
         settings=run_settings(config),
+        config=config,
     )
 
 
@@ -676,7 +678,7 @@ def run_table(runs: Sequence[Run], root: Path) -> str:
             i = int(np.argmax(heights))
             best = f"{heights[i]:.2f} m ({column(run.eval, 'global_step')[i] / 1e6:.2f}M)"
         paper = PAPER_RESULTS.get((run.legs, run.t_e, run.t_a), "-")
-        config = json.loads((run.folder / CONFIG_FILE).read_text(encoding="utf-8"))
+        config = run.config
         command = str(config.get("command", "-")).replace("|", "\\|")
         name = str(run.folder.relative_to(root)) if run.folder != root else run.name
         done = int(steps[-1]) if len(steps) else 0
