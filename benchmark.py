@@ -25,7 +25,7 @@ import torch
 import tyro
 
 import ppo_jump
-from ranger_env import RangerJumpEnv, open_loop_jump, scripted_jump
+from ranger_env import STANDING_POSE_DEG, RangerJumpEnv, open_loop_jump, scripted_jump
 
 
 @dataclass
@@ -43,7 +43,7 @@ class Args:
 def scripted_actions(env: RangerJumpEnv, mode: str, k: int) -> np.ndarray:
     """Standing: hold the standing pose; jumping: the scripted jump, one every 1.6 s."""
     if mode == "standing":
-        return env.action_for((10.0, -20.0, 10.0), 1.0)
+        return env.action_for(STANDING_POSE_DEG, 1.0)
     return scripted_jump(env, (k % 80) * env.control_dt)
 
 

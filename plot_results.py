@@ -925,10 +925,12 @@ def make_filmstrip(args: FilmstripArgs) -> int:
         raise InputError(f"filmstrip needs ranger_env.py and ppo_jump.py ({error})") from None
     try:
         act, config = ppo_jump.load_policy(args.checkpoint)
-    except CHECKPOINT_ERRORS as error:
+    except (*CHECKPOINT_ERRORS, getattr(ppo_jump, "UsageError", ValueError)) as error:
         raise InputError(f"cannot load {args.checkpoint}: {type(error).__name__}: {error}") from None
     torque_limit = args.torque_limit if args.torque_limit is not None else float(config["t_a"])
-    env_kwargs = {**(config.get("env_kwargs") or {}), "max_episode_seconds": args.seconds}
+    if "env_config" not in config:
+        note(f"{args.checkpoint} predates resolved env configs: replayed under today's env defaults")
+    env_kwargs = {**(config.get("env_config") or config.get("env_kwargs") or {}), "max_episode_seconds": args.seconds}
     env = ranger_env.RangerJumpEnv(
         legs=int(config["legs"]), torque_limit=torque_limit, render_mode="rgb_array", **env_kwargs
     )

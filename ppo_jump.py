@@ -14,7 +14,6 @@ Limit Curriculum"; eq. (n) below refers to it.
 from __future__ import annotations
 
 import csv
-import inspect
 import json
 import math
 import multiprocessing as mp
@@ -36,7 +35,7 @@ import torch.nn as nn
 import tyro
 from torch.distributions.normal import Normal
 
-from ranger_env import RangerJumpEnv
+from ranger_env import ENV_ARGS, RangerJumpEnv, check_env_args, resolved_config
 
 
 @dataclass
@@ -176,6 +175,9 @@ def check_args(args: Args) -> dict[str, Any]:
     return parse_env_kwargs(args.env_kwargs)
 
 
+NOT_ENV_KWARGS = ("legs", "torque_limit", "render_mode")  # set by the trainer and the jump test themselves
+
+
 def parse_env_kwargs(text: str) -> dict[str, Any]:
     try:
         kwargs = json.loads(text)
@@ -183,16 +185,35 @@ def parse_env_kwargs(text: str) -> dict[str, Any]:
         raise UsageError(f"--env-kwargs must be a JSON object, e.g. '{{\"k_h\": 50}}': {e}") from None
     if not isinstance(kwargs, dict):
         raise UsageError(f"--env-kwargs must be a JSON object, got {text!r}")
-    allowed = set(inspect.signature(RangerJumpEnv.__init__).parameters) - {
-        "self",
-        "legs",
-        "torque_limit",
-        "render_mode",
-    }
+    allowed = set(ENV_ARGS) - set(NOT_ENV_KWARGS)
     unknown = sorted(set(kwargs) - allowed)
     if unknown:
         raise UsageError(f"--env-kwargs: unknown argument(s) {unknown}; allowed: {sorted(allowed)}")
     return kwargs
+
+
+def full_env_config(legs: int, torque_limit: float, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """Every RangerJumpEnv argument but legs, torque_limit and render_mode, defaults resolved: what
+    config.json keeps, so a checkpoint replays in the env it was trained in even after a default changes."""
+    args = {**resolved_config({}), **env_kwargs, "legs": legs, "torque_limit": torque_limit}
+    try:
+        check_env_args(args)
+    except ValueError as e:
+        raise UsageError(f"--env-kwargs: {e}") from None
+    cfg = resolved_config(args)
+    return {k: v for k, v in cfg.items() if k not in NOT_ENV_KWARGS}
+
+
+def env_config_of(config: dict[str, Any]) -> dict[str, Any]:
+    """The env a run was trained in, from its config.json (or checkpoint config)."""
+    if "env_config" in config:
+        return dict(config["env_config"])
+    print(
+        "warning: this run predates resolved env configs (config.json has only 'env_kwargs'); it is "
+        "replayed under today's defaults, which may differ from those it was trained with",
+        file=sys.stderr,
+    )
+    return dict(config.get("env_kwargs") or {})
 
 
 # ============================================================================ vectorised envs
@@ -535,12 +556,12 @@ def git_commit() -> str:
         return "unknown"
 
 
-def run_config(args: Args, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+def run_config(args: Args, env_kwargs: dict[str, Any], env_config: dict[str, Any]) -> dict[str, Any]:
     import pybullet
 
     cfg = asdict(args)
     cfg.update(
-        run_name=args.run_name, env_kwargs=env_kwargs, curriculum=args.curriculum,
+        run_name=args.run_name, env_kwargs=env_kwargs, env_config=env_config, curriculum=args.curriculum,
         command="python " + shlex.join(sys.argv), git_commit=git_commit(),
         versions={"python": platform.python_version(), "torch": str(torch.__version__), "numpy": np.__version__,
                   "gymnasium": gym.__version__, "pybullet": pybullet.getAPIVersion()},
@@ -580,6 +601,7 @@ class StopFlag:
 def train(args: Args, make_env=RangerJumpEnv) -> Path:
     """Run PPO; `make_env` (RangerJumpEnv's signature) lets the tests train on a task whose answer is known."""
     env_kwargs = check_args(args)
+    env_config = full_env_config(args.legs, args.t_a, env_kwargs)
     args.batch_size = args.num_envs * args.num_steps
     args.minibatch_size = args.batch_size // args.num_minibatches
     args.num_iterations = math.ceil(args.total_timesteps / args.batch_size)
@@ -598,6 +620,14 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
             if saved[key] != getattr(args, key):
                 raise UsageError(f"--resume: --{key.replace('_', '-')} is {getattr(args, key)} but the run used "
                                  f"{saved[key]}; pass the run's own flags")  # fmt: skip
+        if "env_config" in saved:
+            changed = sorted(k for k in set(saved["env_config"]) | set(env_config)
+                             if saved["env_config"].get(k) != env_config.get(k))  # fmt: skip
+            if changed:
+                raise UsageError(f"--resume: the env settings differ from the run's ({', '.join(changed)}); a run "
+                                 "continues in the env it was trained in: pass its own --env-kwargs")  # fmt: skip
+        elif saved.get("env_kwargs", {}) != env_kwargs:
+            raise UsageError("--resume: --env-kwargs differ from the run's; pass its own --env-kwargs")
     elif run_dir.exists() and any(run_dir.iterdir()):
         raise UsageError(f"{run_dir} already holds a run: pass --resume to continue it or --run-name for a new one")
     ckpt_dir.mkdir(parents=True, exist_ok=True)
@@ -619,7 +649,7 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
     limit = t_e if stage == 1 else args.t_a
     # A resumed run reseeds its envs: their mid-episode states are not in the checkpoint.
     env_seed = args.seed * 1000 + (first_iteration - 1) * args.num_envs
-    envs = VecEnv(args.num_envs, args.num_workers, args.legs, limit, env_kwargs, env_seed, make_env)
+    envs = VecEnv(args.num_envs, args.num_workers, args.legs, limit, env_config, env_seed, make_env)
     obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
 
     agent = Agent(obs_dim, act_dim, args.hidden, args.init_log_std)
@@ -631,7 +661,7 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
         ret_rms.load_state_dict(start_ckpt["ret_rms"])
         torch.set_rng_state(start_ckpt["torch_rng"])
 
-    config = run_config(args, env_kwargs)
+    config = run_config(args, env_kwargs, env_config)
     if start_ckpt is not None:  # keep the run's own config; note the resume
         config = {
             **start_ckpt["config"],
@@ -659,7 +689,7 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
                  "torch_rng": torch.get_rng_state()}  # fmt: skip
         save_checkpoint(ckpt_dir / name, state)
         agent.eval()
-        result = jump_test(policy_of(agent), args.legs, args.t_a, args.eval_seconds, env_kwargs, seed=args.seed,
+        result = jump_test(policy_of(agent), args.legs, args.t_a, args.eval_seconds, env_config, seed=args.seed,
                            make_env=make_env)  # fmt: skip
         agent.train()
         eval_log.write({"global_step": global_step, "stage": stage, "torque_limit": args.t_a, **result,
@@ -843,7 +873,7 @@ def jump_test_cli(args: Args) -> None:
     if args.test_seeds < 0 or (args.test_seeds and (args.gui or args.gif)):
         raise UsageError(f"--test-seeds must be >= 0 and goes without --gui and --gif, got {args.test_seeds}")
     act, cfg = load_policy(args.jump_test)
-    env_kwargs = cfg.get("env_kwargs", {})
+    env_kwargs = env_config_of(cfg)
     if args.test_seeds:
         results = []
         for seed in range(args.test_seeds):

@@ -6,6 +6,7 @@ and `RangerJump2Leg-v0` (3-D, 8 joints). The class docstring is the spec.
 
 from __future__ import annotations
 
+import inspect
 import math
 import os
 import sys
@@ -49,6 +50,7 @@ LINKS_1, JOINTS_1 = ["hip", "thigh", "shank", "foot"], ["hfe", "kfe", "apd"]
 LEG_LINKS = {1: LINKS_1, 2: [f"{s}_{n}" for s in SIDES for n in LINKS_1]}
 JOINTS = {1: JOINTS_1, 2: [f"{s}_{n}" for s in SIDES for n in ("haa", *JOINTS_1)]}
 PLANAR_JOINTS = ["planar_x", "planar_z", "planar_pitch"]
+STANDING_POSE_DEG = (10.0, -20.0, 10.0)  # HFE, KFE, APD [deg]: slightly bent knees
 FOOT_BOX = {"size": (0.20, 0.08, 0.03), "centre": (0.05, 0.0, -0.015)}  # foot frame, from build_urdf.py
 
 
@@ -64,6 +66,81 @@ def obs_layout(legs: int) -> dict[str, slice]:
         out[name] = slice(start, start + size)
         start += size
     return out
+
+
+def _is_real(x) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
+
+
+def _finite(x) -> bool:
+    return _is_real(x) and math.isfinite(x)
+
+
+def _int(x) -> bool:
+    return isinstance(x, (int, np.integer)) and not isinstance(x, (bool, np.bool_))
+
+
+def _reals(n: int, ok):
+    return lambda v: isinstance(v, (tuple, list)) and len(v) == n and all(_finite(x) and ok(x) for x in v)
+
+
+# What each argument of RangerJumpEnv accepts: (test, what is allowed).
+_ARG_RULES = {
+    "legs": (lambda v: _int(v) and v in (1, 2), "1 or 2 (an int)"),
+    "torque_limit": (lambda v: _finite(v) and v > 0, "a finite number > 0 [N·m]"),
+    "render_mode": (lambda v: v in (None, "human", "rgb_array"), "None, 'human' or 'rgb_array'"),
+    "kp": (_reals(4, lambda x: x >= 0), "4 finite gains >= 0 (HAA, HFE, KFE, APD) [N·m/rad]"),
+    "kd": (_reals(4, lambda x: x >= 0), "4 finite gains >= 0 (HAA, HFE, KFE, APD) [N·m·s/rad]"),
+    "physics_hz": (lambda v: _int(v) and v > 0, "an int > 0 [Hz], a multiple of control_hz"),
+    "control_hz": (lambda v: _int(v) and v > 0, "an int > 0 [Hz] that divides physics_hz"),
+    "max_episode_seconds": (lambda v: _finite(v) and v > 0, "a finite number > 0 [s]"),
+    "k_h": (_finite, "a finite number"),
+    "h_stimulus": (_finite, "a finite number [m]"),
+    "h_penalty": (_finite, "a finite number [m]"),
+    "v_max": (lambda v: _finite(v) and v > 0, "a finite number > 0 [m/s]"),
+    "k_a": (lambda v: _finite(v) and v >= 0, "a finite number >= 0"),
+    "p_fall": (lambda v: _finite(v) and v >= 0, "a finite number >= 0"),
+    "h_min": (lambda v: _finite(v) and v < 0, "a finite number < 0 [m]"),
+    "h_kmin": (lambda v: _finite(v) and v >= 0, "a finite number >= 0 [m]"),
+    "init_pose_deg": (_reals(3, lambda x: True), "3 finite angles (HFE, KFE, APD) [deg]"),
+    "reset_noise": (lambda v: _finite(v) and v >= 0, "a finite number >= 0 [rad]"),
+    "solver_iterations": (lambda v: _int(v) and v > 0, "an int > 0"),
+    "max_joint_velocity": (lambda v: _finite(v) and v > 0, "a finite number > 0 [rad/s]"),
+    "motor_no_load_speed": (lambda v: v is None or (_finite(v) and v > 0), "None or a finite number > 0 [rad/s]"),
+    "rotor_inertia": (_reals(4, lambda x: x >= 0), "4 finite inertias >= 0 (HAA, HFE, KFE, APD) [kg·m²]"),
+    "motor_strength": (lambda v: _finite(v) and v > 0, "a finite factor > 0"),
+    "friction": (lambda v: _finite(v) and v > 0, "a finite number > 0"),
+    "mass_scale": (lambda v: _finite(v) and v > 0, "a finite factor > 0"),
+    "obs_noise": (lambda v: _finite(v) and v >= 0, "a finite standard deviation >= 0"),
+    "normalize_torque_obs": (lambda v: isinstance(v, (bool, np.bool_)), "True or False"),
+    "render_size": (lambda v: isinstance(v, (tuple, list)) and len(v) == 2 and all(_int(x) and x > 0 for x in v),
+                    "2 ints > 0 (width, height) [px]"),
+}  # fmt: skip
+
+
+def check_env_args(args: dict[str, Any]) -> None:
+    """Raise ValueError naming the first argument of RangerJumpEnv that is not allowed, and what is."""
+    for name, value in args.items():
+        test, allowed = _ARG_RULES[name]
+        if not test(value):
+            raise ValueError(f"{name} must be {allowed}, got {value!r}")
+    if args["physics_hz"] % args["control_hz"]:
+        raise ValueError(
+            f"physics_hz ({args['physics_hz']}) must be a positive multiple of control_hz ({args['control_hz']})"
+        )
+    if args["render_mode"] == "human" and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+        # PyBullet's GUI would end the whole process with "cannot connect to X server"
+        raise ValueError("render_mode='human' needs a display and DISPLAY is not set; use 'rgb_array' instead")
+
+
+def resolved_config(args: dict[str, Any]) -> dict[str, Any]:
+    """Every argument of RangerJumpEnv, defaults filled in, as JSON values (tuples become lists)."""
+    full = {n: p.default for n, p in inspect.signature(RangerJumpEnv.__init__).parameters.items() if n != "self"}
+    full.update(args)
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in full.items()}
+
+
+ENV_ARGS = tuple(_ARG_RULES)
 
 
 class RangerJumpEnv(gym.Env):
@@ -185,8 +262,8 @@ class RangerJumpEnv(gym.Env):
         render_mode: str | None = None,
         *,
         kp: tuple[float, float, float, float] = (300.0, 300.0, 300.0, 300.0),
-        kd: tuple[float, float, float, float] = (5.0, 5.0, 5.0, 0.5),
-        physics_hz: int = 500,
+        kd: tuple[float, float, float, float] = (5.0, 5.0, 5.0, 5.0),
+        physics_hz: int = 1000,
         control_hz: int = 50,
         max_episode_seconds: float = 10.0,
         k_h: float = 100.0,
@@ -197,37 +274,31 @@ class RangerJumpEnv(gym.Env):
         p_fall: float = 100.0,
         h_min: float = -0.60,
         h_kmin: float = 0.15,
-        init_pose_deg: tuple[float, float, float] = (10.0, -20.0, 10.0),
+        init_pose_deg: tuple[float, float, float] = STANDING_POSE_DEG,
         reset_noise: float = 0.02,
         solver_iterations: int = 10,
         max_joint_velocity: float = 200.0,
         motor_no_load_speed: float | None = 30.0,
+        rotor_inertia: tuple[float, float, float, float] = (0.02, 0.02, 0.02, 0.02),
+        motor_strength: float = 1.0,
         friction: float = 1.0,
+        mass_scale: float = 1.0,
+        obs_noise: float = 0.0,
+        normalize_torque_obs: bool = True,
         render_size: tuple[int, int] = (480, 360),
     ) -> None:
-        if legs not in (1, 2):
-            raise ValueError(f"legs must be 1 or 2, got {legs!r}")
-        if render_mode not in (None, "human", "rgb_array"):
-            raise ValueError(f"render_mode must be None, 'human' or 'rgb_array', got {render_mode!r}")
-        if render_mode == "human" and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
-            # PyBullet's GUI would end the whole process with "cannot connect to X server"
-            raise ValueError("render_mode='human' needs a display and DISPLAY is not set; use 'rgb_array' instead")
-        if physics_hz <= 0 or control_hz <= 0 or physics_hz % control_hz:
-            raise ValueError(f"physics_hz ({physics_hz}) must be a positive multiple of control_hz ({control_hz})")
-        if max_episode_seconds <= 0:
-            raise ValueError(f"max_episode_seconds must be > 0, got {max_episode_seconds!r}")
+        args = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
+        check_env_args(args)
+        self.config = resolved_config(args)
         self.legs, self.render_mode = legs, render_mode
-        if len(kp) != 4 or len(kd) != 4:
-            raise ValueError(f"kp and kd take 4 gains each (HAA, HFE, KFE, APD), got {kp!r}, {kd!r}")
         per_joint = [1, 2, 3] if legs == 1 else [0, 1, 2, 3] * 2
         self.kp = [float(kp[k]) for k in per_joint]
         self.kd = [float(kd[k]) for k in per_joint]
         self.k_h, self.h_stimulus, self.h_penalty, self.v_max = k_h, h_stimulus, h_penalty, v_max
         self.k_a, self.p_fall, self.h_min, self.h_kmin = k_a, p_fall, h_min, h_kmin
-        self.reset_noise, self.render_size = reset_noise, render_size
-        if motor_no_load_speed is not None and not motor_no_load_speed > 0:
-            raise ValueError(f"motor_no_load_speed must be None or > 0 rad/s, got {motor_no_load_speed!r}")
-        self.motor_no_load_speed = motor_no_load_speed
+        self.reset_noise, self.render_size = reset_noise, tuple(render_size)
+        self.motor_no_load_speed, self.motor_strength = motor_no_load_speed, float(motor_strength)
+        self.obs_noise, self.normalize_torque_obs = float(obs_noise), normalize_torque_obs
         self.substeps = physics_hz // control_hz
         self.control_dt = 1.0 / control_hz
         self.max_steps = int(round(max_episode_seconds * control_hz))
@@ -235,7 +306,7 @@ class RangerJumpEnv(gym.Env):
         self.set_torque_limit(torque_limit)
 
         self._connect(physics_hz, solver_iterations)
-        self._load_robot(friction, max_joint_velocity)
+        self._load_robot(friction, max_joint_velocity, rotor_inertia, mass_scale)
         self._init_pose = self._pose_vector(init_pose_deg)
         self._place_standing()
 
@@ -270,7 +341,7 @@ class RangerJumpEnv(gym.Env):
         if mode == pb.GUI:
             pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, **c)
 
-    def _load_robot(self, friction: float, max_joint_velocity: float) -> None:
+    def _load_robot(self, friction: float, max_joint_velocity: float, rotor_inertia, mass_scale: float) -> None:
         c = self._c
         self._plane = pb.loadURDF(str(Path(pybullet_data.getDataPath()) / "plane.urdf"), **c)
         urdf = URDF_DIR / f"ranger_max_{self.legs}leg.urdf"
@@ -302,9 +373,26 @@ class RangerJumpEnv(gym.Env):
         for link in [-1, *range(pb.getNumJoints(self._robot, **c))]:
             pb.changeDynamics(
                 self._robot, link, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0,
-                maxJointVelocity=max_joint_velocity, lateralFriction=friction, restitution=0.0, **c,
+                maxJointVelocity=max_joint_velocity, restitution=0.0, **c,
             )  # fmt: skip
+            # in a call of its own: combined with the damping arguments above PyBullet drops it
+            pb.changeDynamics(self._robot, link, lateralFriction=friction, **c)
         pb.changeDynamics(self._plane, -1, lateralFriction=friction, restitution=0.0, **c)
+        if mass_scale != 1.0:  # every link heavier or lighter by the same factor, shapes unchanged
+            for link in [-1, *range(pb.getNumJoints(self._robot, **c))]:
+                mass, _, inertia = pb.getDynamicsInfo(self._robot, link, **c)[:3]
+                if mass > 0:
+                    pb.changeDynamics(self._robot, link, mass=mass * mass_scale,
+                                      localInertiaDiagonal=[x * mass_scale for x in inertia], **c)  # fmt: skip
+        # Reflected rotor inertia (armature) of each joint's geared motor, carried by the link the
+        # joint moves, about the joint axis (the inertial frames are aligned with the joint frames).
+        kinds = [1, 2, 3] if self.legs == 1 else [0, 1, 2, 3] * 2
+        for j, k in zip(self._joints, kinds):
+            if rotor_inertia[k] > 0:
+                inertia = pb.getDynamicsInfo(self._robot, j, **c)[2]
+                axis = pb.getJointInfo(self._robot, j, **c)[13]
+                diag = [d + rotor_inertia[k] * abs(a) for d, a in zip(inertia, axis)]
+                pb.changeDynamics(self._robot, j, localInertiaDiagonal=diag, **c)
 
     def _pose_vector(self, init_pose_deg: tuple[float, float, float]) -> np.ndarray:
         hfe, kfe, apd = np.radians(init_pose_deg)
@@ -327,12 +415,20 @@ class RangerJumpEnv(gym.Env):
         for j, value in zip(self._joints, q):
             pb.resetJointState(self._robot, j, float(value), 0.0, **self._c)
 
+    def _rest_on_ground(self) -> None:
+        """Move the pelvis up or down so that the lowest foot corner touches the ground (z = 0)."""
+        lowest = self._foot_clearance(self._link_states(self._robot, self._feet, computeForwardKinematics=1))
+        if self.legs == 1:
+            z = pb.getJointState(self._robot, self._planar[1], **self._c)[0]
+        else:
+            z = pb.getBasePositionAndOrientation(self._robot, **self._c)[0][2]
+        self._set_base(z - lowest)
+
     def _place_standing(self) -> None:
         """Put the feet flat on the ground in the standing pose; remember h's zero and the state."""
         self._set_base(1.0)
         self._set_joints(self._init_pose)
-        lowest = self._foot_clearance(self._link_states(self._robot, self._feet, computeForwardKinematics=1))
-        self._set_base(1.0 - lowest)
+        self._rest_on_ground()
         self._ref_z0 = self._link_states(self._robot, [self._ref], computeForwardKinematics=1)[0][4][2]
         self._standing_state = pb.saveState(**self._c)
 
@@ -349,6 +445,7 @@ class RangerJumpEnv(gym.Env):
         pb.restoreState(self._standing_state, **self._c)
         noise = self.np_random.uniform(-self.reset_noise, self.reset_noise, len(self._joints))
         self._set_joints(np.clip(self._init_pose + noise, self.joint_lower, self.joint_upper))
+        self._rest_on_ground()
         pb.performCollisionDetection(**self._c)  # contacts of the new pose, not the last step's
         self._torques = [0.0] * len(self._joints)
         self._steps = 0
@@ -367,7 +464,7 @@ class RangerJumpEnv(gym.Env):
         n = len(self._joints)
         # eq. (7): p_target onto the joint ranges, T_lim onto a share of T_max.
         target = (self.joint_lower + (a[:n] + 1.0) * 0.5 * (self.joint_upper - self.joint_lower)).tolist()
-        bound = ((a[n:] + 1.0) * 0.5 * self.torque_limit).tolist()
+        bound = ((a[n:] + 1.0) * 0.5 * self.torque_limit * self.motor_strength).tolist()
         self._torques = self._pd_substeps(target, bound)
         self._steps += 1
 
@@ -382,14 +479,17 @@ class RangerJumpEnv(gym.Env):
     def _pd_substeps(self, target: list[float], bound: list[float]) -> list[float]:
         """eq. (8): PD torque clipped to +-T_lim_i * T_max, recomputed every physics substep."""
         robot, joints, kp, kd = self._robot, self._joints, self.kp, self.kd
-        n, w0 = len(joints), self.motor_no_load_speed
+        n, w0, tmax = len(joints), self.motor_no_load_speed, self.torque_limit * self.motor_strength
         tau = [0.0] * n
         for _ in range(self.substeps):
             states = self._joint_states(robot, joints)
             for i in range(n):
                 q, qd = states[i][0], states[i][1]
                 t = kp[i] * (target[i] - q) - kd[i] * qd
-                b = bound[i] if w0 is None else bound[i] * max(0.0, 1.0 - abs(qd) / w0)  # motor line
+                if w0 is not None:  # voltage limit: torque-speed line, driving falls, braking rises
+                    hi, lo = tmax * (1.0 - qd / w0), -tmax * (1.0 + qd / w0)
+                    t = hi if t > hi else (lo if t < lo else t)
+                b = bound[i]
                 tau[i] = b if t > b else (-b if t < -b else t)
             self._motor(robot, joints, pb.TORQUE_CONTROL, forces=tau)
             self._step_sim()
@@ -453,8 +553,10 @@ class RangerJumpEnv(gym.Env):
             contact,  # G
             rel.ravel(),  # p, then p_dot
             orn.ravel(), ang.ravel(),  # Theta, Theta_dot
-            self._torques,  # a_t
+            self._torque_obs(),  # a_t
         ]).astype(np.float32)  # fmt: skip
+        if self.obs_noise > 0:
+            obs += self.np_random.normal(0.0, self.obs_noise, obs.shape).astype(np.float32)
         slot = self._contact_slot
         info = {
             "jump_height": h,
@@ -467,6 +569,12 @@ class RangerJumpEnv(gym.Env):
             "torque_limit": self.torque_limit,
         }
         return obs, info
+
+    def _torque_obs(self) -> list[float]:
+        """a_t of eq. (2): the applied torques, as shares of T_max (or in N·m, normalize_torque_obs=False)."""
+        if not self.normalize_torque_obs:
+            return self._torques
+        return [t / self.torque_limit for t in self._torques]
 
     # ------------------------------------------------------------------ reward
     def _reward(self, info: dict[str, Any]) -> tuple[float, dict[str, float], bool]:
@@ -521,10 +629,9 @@ def scripted_jump(env: RangerJumpEnv, t: float) -> np.ndarray:
 
     Crouch slowly (0-0.4 s) and hold (0.4-0.7 s) at half torque, extend knee and ankle at full
     torque for 0.2 s (hip at half, so the reaction does not spin the pelvis), then hold the
-    standing pose for landing. At 100 N·m the one-legged robot rises about 1.26 m without
-    turning over; tests and benchmarks use it as a robot that really jumps.
+    standing pose for landing. Tests and benchmarks use it as a robot that really jumps.
     """
-    stand, crouch = np.array([10.0, -20.0, 10.0]), np.array([40.0, -80.0, 40.0])
+    stand, crouch = np.array(STANDING_POSE_DEG), np.array([40.0, -80.0, 40.0])
     if t < 0.4:
         return env.action_for(stand + (crouch - stand) * t / 0.4, 0.5)
     if t < 0.7:
@@ -536,16 +643,45 @@ def scripted_jump(env: RangerJumpEnv, t: float) -> np.ndarray:
     return env.action_for(stand, 0.5)
 
 
-def open_loop_jump(legs: int, torque_limit: float, **env_kwargs) -> dict[str, float]:
-    """Run `scripted_jump` for 1.6 s (or until a fall); the highest jump_height and foot_clearance [m]."""
+def quick_jump(env: RangerJumpEnv, t: float) -> np.ndarray:
+    """A second, different open-loop jump: a shallower and quicker crouch (0.3 s at 0.6 share), a
+    0.16-s push with knee and ankle at full torque and the hip at 0.7, then a bent-knee landing pose."""
+    stand, dip = np.array(STANDING_POSE_DEG), np.array([30.0, -60.0, 30.0])
+    if t < 0.3:
+        return env.action_for(stand + (dip - stand) * t / 0.3, 0.6)
+    if t < 0.4:
+        return env.action_for(dip, 0.6)
+    if t < 0.56:
+        n = len(env._joints)
+        share = [0.7, 1.0, 1.0] if n == 3 else [1.0, 0.7, 1.0, 1.0] * 2
+        return env.action_for((5.0, 0.0, -20.0), share)
+    return env.action_for((20.0, -40.0, 20.0), 0.6)
+
+
+SCRIPTED_JUMPS = {"crouch": scripted_jump, "quick": quick_jump}
+
+
+def open_loop_jump(legs: int, torque_limit: float, jump: str = "crouch", **env_kwargs) -> dict[str, float]:
+    """Run a scripted jump (`SCRIPTED_JUMPS`) until its first flight lands, a fall, or 1.6 s.
+
+    Returns the highest jump_height and foot_clearance [m] of that flight. After the first
+    landing these open-loop jumps often tumble, and a tumble is chaotic: it says nothing about
+    the accuracy of the physics, while the first flight's apex does (it is set by the push-off).
+    """
+    policy = SCRIPTED_JUMPS[jump]
     env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_kwargs)
     env.reset(seed=0)
     best = {"jump_height": -math.inf, "foot_clearance": -math.inf}
+    airborne_steps = 0
     for k in range(int(1.6 / env.control_dt)):
-        _, _, term, _, info = env.step(scripted_jump(env, k * env.control_dt))
+        _, _, term, _, info = env.step(policy(env, k * env.control_dt))
         for key in best:
             best[key] = max(best[key], info[key])
         if term:
+            break
+        if info["airborne"]:
+            airborne_steps += 1
+        elif airborne_steps * env.control_dt >= 0.06:  # landed after a real flight
             break
     env.close()
     return best

@@ -18,7 +18,7 @@ sys.path.insert(0, str(ROOT / "urdf"))
 
 import build_urdf  # noqa: E402
 
-from ranger_env import RangerJumpEnv, obs_layout, open_loop_jump, scripted_jump  # noqa: E402
+from ranger_env import SCRIPTED_JUMPS, RangerJumpEnv, obs_layout, open_loop_jump, scripted_jump  # noqa: E402
 
 TABLE1_MASS = {"pelvis": 2.0, "hip": 1.0, "thigh": 6.4, "shank": 1.3, "foot": 0.3}
 TABLE1_RANGE_DEG = {"hfe": (-50, 50), "kfe": (-110, 10), "apd": (-50, 50), "left_haa": (-20, 0), "right_haa": (0, 20)}
@@ -61,8 +61,9 @@ def test_masses_match_table1(env):
 def test_inertia_is_read_from_the_file(env):
     c = {"physicsClientId": env._cid}
     thigh = links_by_name(env)["thigh" if env.legs == 1 else "left_thigh"]
-    expected = build_urdf.THIGH.inertia()
-    assert pb.getDynamicsInfo(env._robot, thigh, **c)[2] == pytest.approx(expected, rel=1e-4)
+    ixx, iyy, izz = build_urdf.THIGH.inertia()
+    rotor = env.config["rotor_inertia"][1]  # the HFE motor's reflected inertia, about the joint axis (y)
+    assert pb.getDynamicsInfo(env._robot, thigh, **c)[2] == pytest.approx((ixx, iyy + rotor, izz), rel=1e-4)
 
 
 def test_segment_lengths_match_table1(env):
@@ -198,20 +199,48 @@ def test_limit_change_takes_effect_next_step():
     env.close()
 
 
-def test_motor_line_limits_torque_at_speed():
+def test_motor_line_limits_driving_torque_not_braking():
+    """A voltage-limited DC motor: driving torque falls along T_max (1 - q_dot / w0), braking torque
+    may grow to T_max (1 + q_dot / w0); eq. (8)'s share x T_max caps both."""
     env = RangerJumpEnv(legs=1, torque_limit=100.0, motor_no_load_speed=20.0)
     sent = record_torques(env)
     env.reset(seed=0)
     c = {"physicsClientId": env._cid}
+    saw_braking_beyond_line = False
     for k in range(60):
         start = len(sent)
-        states = [pb.getJointState(env._robot, j, **c)[1] for j in env._joints]
-        env.step(scripted_jump(env, k * env.control_dt))
-        first = np.abs(sent[start])  # the first substep sees the joint speeds read just before it
-        assert np.all(first <= 100.0 * np.maximum(0.0, 1.0 - np.abs(states) / 20.0) + 1e-9)
+        qd = np.array([pb.getJointState(env._robot, j, **c)[1] for j in env._joints])
+        action = scripted_jump(env, k * env.control_dt)
+        env.step(action)
+        first = np.asarray(sent[start])  # the first substep sees the joint speeds read just before it
+        share = (action[3:] + 1.0) / 2.0
+        assert np.all(first <= np.minimum(share * 100.0, 100.0 * (1.0 - qd / 20.0)) + 1e-9)
+        assert np.all(first >= np.maximum(-share * 100.0, -100.0 * (1.0 + qd / 20.0)) - 1e-9)
+        braking = first * qd < 0
+        saw_braking_beyond_line |= bool(np.any(np.abs(first[braking]) > 100.0 * (1.0 - np.abs(qd[braking]) / 20.0)))
+    assert saw_braking_beyond_line  # the old line removed braking torque; this one does not
     slow = open_loop_jump(1, 100.0, motor_no_load_speed=20.0)["jump_height"]
     assert slow < open_loop_jump(1, 100.0, motor_no_load_speed=None)["jump_height"]
     env.close()
+
+
+def test_one_metre_drop_is_caught():
+    """Braking is not limited by the torque-speed line: a 1 m drop in the standing pose is caught."""
+    for legs in (1, 2):
+        env = RangerJumpEnv(legs=legs, torque_limit=100.0)
+        env.reset(seed=0)
+        c = {"physicsClientId": env._cid}
+        if legs == 1:
+            z = pb.getJointState(env._robot, env._planar[1], **c)[0]
+        else:
+            z = pb.getBasePositionAndOrientation(env._robot, **c)[0][2]
+        env._set_base(z + 1.0)
+        lowest, fell = 0.0, False
+        for _ in range(100):
+            _, _, term, _, info = env.step(env.action_for((10.0, -20.0, 10.0), 1.0))
+            lowest, fell = min(lowest, info["jump_height"]), fell or term
+        assert not fell and lowest > -0.3, (legs, lowest)
+        env.close()
 
 
 # ---------------------------------------------------------------- rewards and episode end
@@ -265,14 +294,27 @@ def test_open_loop_jump_leaves_ground_with_100nm_not_5nm():
     assert open_loop_jump(1, 5.0)["foot_clearance"] < 0.05
 
 
-def test_halving_the_timestep_changes_jump_height_by_under_5_percent():
-    # A clean jump (no tumbling): the apex then depends on the push-off, not on chaos in flight.
-    # The ideal torque source: the default motor line is applied explicitly and is not this
-    # accurate at 500 Hz (0.62 m against 0.58 m at 1 kHz; see RangerJumpEnv's docstring).
-    coarse = open_loop_jump(1, 100.0, motor_no_load_speed=None)["jump_height"]
-    fine = open_loop_jump(1, 100.0, physics_hz=1000, motor_no_load_speed=None)["jump_height"]
-    assert coarse > 0.5
-    assert abs(coarse - fine) / fine < 0.05
+REFERENCE_SOLVE = {"physics_hz": 4000, "solver_iterations": 100}
+
+
+@pytest.mark.parametrize("jump", sorted(SCRIPTED_JUMPS))
+@pytest.mark.parametrize(("legs", "torque_limit"), [(1, 50.0), (1, 100.0), (1, 150.0), (2, 100.0)])
+def test_defaults_are_converged(legs, torque_limit, jump):
+    """At the default physics rate and solver iterations, with the default actuator, two different
+    scripted jumps reach within 3 % of the height and foot clearance of a 4 kHz, 100-iteration solve."""
+    default = open_loop_jump(legs, torque_limit, jump)
+    reference = open_loop_jump(legs, torque_limit, jump, **REFERENCE_SOLVE)
+    assert reference["jump_height"] > 0.1 and reference["foot_clearance"] > 0.1  # a real flight
+    for key in ("jump_height", "foot_clearance"):
+        assert default[key] == pytest.approx(reference[key], rel=0.03), key
+
+
+def test_the_old_defaults_were_not_converged():
+    """The check above can fail: without rotor inertia, at 500 Hz, the crouch jump at 150 N·m is off by > 3 %."""
+    old = {"physics_hz": 500, "rotor_inertia": (0.0, 0.0, 0.0, 0.0), "kd": (5.0, 5.0, 5.0, 0.5)}
+    coarse = open_loop_jump(1, 150.0, **old)["jump_height"]
+    fine = open_loop_jump(1, 150.0, **{**old, **REFERENCE_SOLVE})["jump_height"]
+    assert abs(coarse / fine - 1.0) > 0.03
 
 
 @pytest.mark.parametrize("legs", [1, 2])

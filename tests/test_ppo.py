@@ -236,7 +236,9 @@ def test_jump_test_cli_on_a_checkpoint(tmp_path):
 class CopyTargetEnv(gym.Env):
     """The best action copies the observation: reward 1 - |a - x|^2, a new random x every step."""
 
-    def __init__(self, legs=1, torque_limit=1.0, render_mode=None, max_episode_seconds=0.2, **_):
+    def __init__(self, legs=1, torque_limit=1.0, render_mode=None, episode_seconds=0.2, **_):
+        # the trainer passes every RangerJumpEnv argument (max_episode_seconds too); this task keeps its own
+        max_episode_seconds = episode_seconds
         self.observation_space = gym.spaces.Box(-1, 1, (2,), np.float32)
         self.action_space = gym.spaces.Box(-1, 1, (2,), np.float32)
         self.control_dt, self.max_steps, self.torque_limit = 0.02, round(max_episode_seconds / 0.02), torque_limit
@@ -290,7 +292,7 @@ def test_time_limit_is_bootstrapped(tmp_path):
                      total_timesteps=60 * 128, save_every=10**6, gamma=gamma, norm_reward=False, clip_vloss=False,
                      env_kwargs=json.dumps({}), anneal_lr=False)  # fmt: skip
     # episodes of 2 steps: without bootstrapping the value could not exceed 1 + gamma = 1.9
-    run_dir = ppo_jump.train(args, make_env=lambda **kw: ConstantRewardEnv(**{**kw, "max_episode_seconds": 0.04}))
+    run_dir = ppo_jump.train(args, make_env=lambda **kw: ConstantRewardEnv(**{**kw, "episode_seconds": 0.04}))
     ckpt = ppo_jump.load_checkpoint(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
     agent = ppo_jump.agent_from_checkpoint(ckpt)
     with torch.no_grad():
