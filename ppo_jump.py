@@ -121,6 +121,9 @@ class Args:
     """with --jump-test: watch it in the PyBullet GUI"""
     gif: str | None = None
     """with --jump-test: save the test as a GIF at this path"""
+    robustness: bool = False
+    """with --jump-test: the robustness report (finer solves, friction, masses, motor strength, sensor noise,
+    reset seeds 0-4) written into the checkpoint's run folder as robustness.md and robustness.json"""
     test_seeds: int = 0
     """with --jump-test: repeat the test from reset seeds 0 .. N-1 and print how many fell (how
     reliable the policy is); 0: one test from the run's seed, as in eval.csv"""
@@ -489,8 +492,7 @@ def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, 
         if terminated:  # a fall: the flight it ends (if any) is no jump
             fell = True
             break
-        if truncated:
-            flights += flight >= MIN_FLIGHT_SECONDS
+        if truncated:  # a flight still in the air at the end has not landed: it is not counted
             break
     env.close()
     return {"max_jump_height": max_h, "max_foot_clearance": max_clear, "airtime": airtime,
@@ -872,6 +874,14 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
 def jump_test_cli(args: Args) -> None:
     if args.test_seeds < 0 or (args.test_seeds and (args.gui or args.gif)):
         raise UsageError(f"--test-seeds must be >= 0 and goes without --gui and --gif, got {args.test_seeds}")
+    if args.robustness:
+        import evaluate
+
+        if args.gui or args.gif or args.test_seeds:
+            raise UsageError("--robustness goes without --gui, --gif and --test-seeds (it tests reset seeds 0-4)")
+        load_checkpoint(args.jump_test)
+        evaluate.write_report(args.jump_test, seconds=args.eval_seconds)
+        return
     act, cfg = load_policy(args.jump_test)
     env_kwargs = env_config_of(cfg)
     if args.test_seeds:

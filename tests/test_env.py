@@ -385,3 +385,37 @@ def test_gui_without_display_is_a_clear_error(monkeypatch):
         pytest.skip("the DISPLAY check is for Linux")
     with pytest.raises(ValueError, match="needs a display"):
         RangerJumpEnv(render_mode="human")
+
+
+def test_friction_reads_back_from_pybullet():
+    env = RangerJumpEnv(legs=2, friction=0.9)
+    c = {"physicsClientId": env._cid}
+    for link in [-1, *range(pb.getNumJoints(env._robot, **c))]:
+        assert pb.getDynamicsInfo(env._robot, link, **c)[1] == pytest.approx(0.9), link
+    assert pb.getDynamicsInfo(env._plane, -1, **c)[1] == pytest.approx(0.9)
+    env.close()
+
+
+def test_feet_rest_on_the_ground_after_reset_noise():
+    env = RangerJumpEnv(legs=1, reset_noise=0.05)
+    for seed in range(5):
+        _, info = env.reset(seed=seed)
+        assert abs(info["foot_clearance"]) < 1e-6
+    env.close()
+
+
+def test_torque_observation_is_a_share_of_the_limit():
+    """a_t of eq. (2) is divided by T_max, so after a curriculum switch the policy sees the same inputs."""
+    values = []
+    for limit in (100.0, 50.0):
+        env = RangerJumpEnv(legs=1, torque_limit=limit)
+        env.reset(seed=0)
+        obs, *_ = env.step(env.action_for((60.0, -100.0, 40.0), 1.0))  # far from the pose: saturated
+        values.append(obs[env.layout["a"]])
+        assert np.allclose(obs[env.layout["a"]] * limit, env._torques, atol=1e-4)
+        env.close()
+    raw = RangerJumpEnv(legs=1, torque_limit=100.0, normalize_torque_obs=False)
+    raw.reset(seed=0)
+    obs, *_ = raw.step(raw.action_for((60.0, -100.0, 40.0), 1.0))
+    assert np.allclose(obs[raw.layout["a"]], raw._torques, atol=1e-3)
+    raw.close()

@@ -307,3 +307,52 @@ def test_checkpoint_loads_with_weights_only(tmp_path):
     assert ckpt["global_step"] == 512 and "obs_rms.mean" in ckpt["agent"]
     assert not list((run_dir / "checkpoints").glob("*.tmp"))
     assert os.path.getsize(path) > 10_000
+
+
+# ---------------------------------------------------------------- replaying what was trained
+def test_config_records_every_env_argument_and_a_changed_default_replays_the_same(tmp_path, monkeypatch):
+    import inspect
+
+    import ranger_env
+
+    args = tiny_args(tmp_path, total_timesteps=512, save_every=512, env_kwargs=json.dumps({"k_h": 50.0}))
+    run_dir = ppo_jump.train(args)
+    config = json.loads((run_dir / "config.json").read_text())
+    every = set(inspect.signature(ranger_env.RangerJumpEnv.__init__).parameters) - {"self"}
+    assert set(config["env_config"]) == every - set(ppo_jump.NOT_ENV_KWARGS)
+    assert config["env_config"]["k_h"] == 50.0 and config["env_config"]["physics_hz"] == 1000
+    ckpt = run_dir / "checkpoints" / "ckpt_000000512.pt"
+    act, cfg = ppo_jump.load_policy(ckpt)
+    before = ppo_jump.jump_test(act, 1, cfg["t_a"], 1.0, ppo_jump.env_config_of(cfg), seed=0)
+    # a later version of the env changes two defaults: the checkpoint must still replay as trained
+    defaults = ranger_env.RangerJumpEnv.__init__.__kwdefaults__
+    monkeypatch.setattr(ranger_env.RangerJumpEnv.__init__, "__kwdefaults__",
+                        {**defaults, "physics_hz": 250, "friction": 0.5})  # fmt: skip
+    assert ranger_env.resolved_config({})["physics_hz"] == 250  # the default really changed
+    act, cfg = ppo_jump.load_policy(ckpt)
+    after = ppo_jump.jump_test(act, 1, cfg["t_a"], 1.0, ppo_jump.env_config_of(cfg), seed=0)
+    assert after == before
+
+
+def test_resume_with_other_env_settings_is_refused(tmp_path):
+    args = tiny_args(tmp_path, total_timesteps=1024, save_every=512)
+    ppo_jump.train(args)
+    r = run_cli("--results-dir", str(tmp_path), "--num-envs", "4", "--num-steps", "128", "--total-timesteps", "2048",
+                "--resume", "--env-kwargs", '{"friction": 0.8}')  # fmt: skip
+    assert r.returncode == 2 and "env settings differ" in r.stderr and "friction" in r.stderr, r.stderr
+
+
+def test_robustness_report_is_written_into_the_run_folder(tmp_path):
+    import evaluate
+
+    args = tiny_args(tmp_path, total_timesteps=512, save_every=512)
+    run_dir = ppo_jump.train(args)
+    path = evaluate.write_report(run_dir / "checkpoints" / "ckpt_000000512.pt", seeds=2, seconds=0.4)
+    assert path == run_dir / "robustness.md"
+    report = json.loads((run_dir / "robustness.json").read_text())
+    report_env = json.loads((run_dir / "config.json").read_text())["env_config"]
+    assert list(report["conditions"]) == list(evaluate.conditions(report_env))
+    assert report["conditions"]["2x physics rate"]["overrides"] == {"physics_hz": 2 * report_env["physics_hz"]}
+    assert all(len(c["tests"]) == 2 for c in report["conditions"].values())
+    # the untrained policy falls over: the finer-solve check cannot pass
+    assert report["passes"] is False and "does not pass" in path.read_text()
