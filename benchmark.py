@@ -5,6 +5,7 @@
     python benchmark.py --only vec      # the trainer's vectorised envs, without and with the policy
     python benchmark.py --only train    # end-to-end training steps/s vs rollout-only steps/s
     python benchmark.py --only openloop # how high the scripted open-loop jump goes (not a speed)
+    python benchmark.py --only convergence  # scripted jumps at the defaults vs a 4 kHz, 100-iteration solve
 
 The robot is kept standing or jumping (the scripted crouch-and-extend jump of ranger_env.py),
 never lying on the ground, which would be cheaper to simulate and flatter the numbers.
@@ -25,12 +26,12 @@ import torch
 import tyro
 
 import ppo_jump
-from ranger_env import STANDING_POSE_DEG, RangerJumpEnv, open_loop_jump, scripted_jump
+from ranger_env import SCRIPTED_JUMPS, STANDING_POSE_DEG, RangerJumpEnv, open_loop_jump, scripted_jump
 
 
 @dataclass
 class Args:
-    only: Literal["all", "env", "vec", "train", "openloop"] = "all"
+    only: Literal["all", "env", "vec", "train", "openloop", "convergence"] = "all"
     """which part to measure"""
     seconds: float = 5.0
     """seconds per measurement"""
@@ -133,6 +134,26 @@ def bench_train(legs: int, num_envs: int, num_workers: int, iterations: int = 8)
     }
 
 
+OLD = {"physics_hz": 500, "rotor_inertia": (0.0, 0.0, 0.0, 0.0), "kd": (5.0, 5.0, 5.0, 0.5)}
+REFERENCE = {"physics_hz": 4000, "solver_iterations": 100}
+
+
+def convergence_row(legs: int, limit: float, jump: str, extra: dict) -> str:
+    base = RangerJumpEnv(legs=legs, **extra).config
+    solves = {
+        "at these settings": {},
+        "2x rate": {"physics_hz": 2 * base["physics_hz"]},
+        "5x iterations": {"solver_iterations": 5 * base["solver_iterations"]},
+    }
+    ref = open_loop_jump(legs, limit, jump, **{**extra, **REFERENCE})
+    cells = [f"reference {ref['jump_height']:.3f} / {ref['foot_clearance']:.3f}"]
+    for name, solve in solves.items():
+        r = open_loop_jump(legs, limit, jump, **{**extra, **solve})
+        dh, dc = (100 * (r[k] / ref[k] - 1) for k in ("jump_height", "foot_clearance"))
+        cells.append(f"{name} {dh:+5.1f} % / {dc:+5.1f} %")
+    return " | ".join(cells)
+
+
 def main() -> None:
     args = tyro.cli(Args, description=__doc__)
     torch.set_num_threads(1)
@@ -162,6 +183,15 @@ def main() -> None:
                 apex = {t: open_loop_jump(legs, t, motor_no_load_speed=w0)["jump_height"] for t in (50.0, 100.0, 150.0)}
                 heights = ", ".join(f"{t:g} N·m {h:.2f} m" for t, h in apex.items())
                 print(f"{legs} leg(s), {motor}: {heights}")
+    if args.only in ("all", "convergence"):
+        print("\n== convergence: first-flight max jump height / max foot clearance [m] of the scripted jumps ==")
+        print("(columns: the solve; % = difference from the 4 kHz, 100-iteration reference)")
+        old_title = "500 Hz, no rotor inertia, APD kd 0.5 (the round-1 solve; today's motor and friction)"
+        for title, extra in (("defaults", {}), (old_title, OLD)):
+            print(f"-- {title}")
+            for jump in SCRIPTED_JUMPS:
+                for legs, limit in ((1, 50.0), (1, 100.0), (1, 150.0), (2, 100.0)):
+                    print(f"{jump:6s} {legs} leg(s) {limit:3.0f} N·m: " + convergence_row(legs, limit, jump, extra))
     if args.only in ("all", "train"):
         print(f"\n== training end to end ({args.num_envs} envs, N = {args.num_workers}, PPO defaults) ==")
         print("(target: training steps/s >= 75 % of rollout-only steps/s)")

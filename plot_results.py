@@ -584,8 +584,9 @@ class PlotArgs:
     """moving-average window for training curves, in PPO iterations (1: no smoothing)"""
     training_figures: bool = True
     """also draw one training-curve figure per run"""
-    exclude: tuple[str, ...] = ()
-    """subfolders of FOLDER to leave out, by name or glob pattern (e.g. exploration)"""
+    exclude: tuple[str, ...] = ("archive",)
+    """subfolders of FOLDER to leave out, by name or glob pattern; default: the superseded runs in archive/
+    (pass --exclude with nothing after it to include them)"""
 
 
 def plot_folder(args: PlotArgs) -> int:
@@ -698,8 +699,9 @@ class TableArgs:
 
     folder: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="FOLDER")]
     """results folder to scan (one run, or run folders up to two levels below it)"""
-    exclude: tuple[str, ...] = ()
-    """subfolders of FOLDER to leave out, by name or glob pattern (e.g. exploration)"""
+    exclude: tuple[str, ...] = ("archive",)
+    """subfolders of FOLDER to leave out, by name or glob pattern; default: the superseded runs in archive/
+    (pass --exclude with nothing after it to include them)"""
 
 
 def print_table(args: TableArgs) -> int:

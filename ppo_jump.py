@@ -57,8 +57,8 @@ class Args:
     """JSON object of extra RangerJumpEnv keyword arguments (reward constants, gains, rates), e.g. '{"k_h": 50}'"""
 
     # --- run folder, logs, checkpoints
-    results_dir: str = "results"
-    """where the run folder is made"""
+    results_dir: str = "runs"
+    """where the run folder is made (results/ holds the project's committed reference runs)"""
     run_name: str | None = None
     """run folder name; default: from legs, limits and seed, e.g. 1leg_te100_ta50_s1"""
     save_every: int = 5_000_000
@@ -301,7 +301,7 @@ def _worker(conn, make_env, legs: int, torque_limit: float, env_kwargs: dict[str
 
 class VecEnv:
     """num_envs envs in num_workers + 1 groups: one group is stepped by the trainer process itself while
-    each worker process steps another, so no core waits for the others (PYBULLET.md: one env per
+    each worker process steps another, so no core waits for the others (measured: one env per
     worker process loses a third of the throughput to pipe round trips). num_workers=0: all in-process."""
 
     def __init__(self, num_envs: int, num_workers: int, legs: int, torque_limit: float, env_kwargs, seed: int,

@@ -168,16 +168,21 @@ class RangerJumpEnv(gym.Env):
     The paper normalises T_lim to [-1, 1] without saying how a negative value acts; we map it
     linearly to a share in [0, 1], so -1 means a limp joint and +1 the full limit.
 
-    ## Control, eq. (8)
-    At every physics substep: `T_PD = kp (q_target - q) - kd q_dot`, then
-    `T = clip(T_PD, -share * T_max, share * T_max)`. |T| never exceeds share * T_max.
-    By default the limit is also multiplied by a DC-motor torque-speed line,
-    max(0, 1 - |q_dot| / w0) with w0 = `motor_no_load_speed` = 30 rad/s: a deviation from the
-    paper, whose motors are ideal torque sources (`motor_no_load_speed=None` gives those back).
-    With ideal sources PPO learns to fling the robot 2-3 m high and crash; the line keeps the
-    jumps near the paper's scale (results/exploration). Caution: the line is applied explicitly,
-    so it depends on the physics rate: the open-loop 100 N·m jump reaches 0.62 m at 500 Hz,
-    0.58 m at 1 kHz and 0.54 m at 2 and 4 kHz (ideal sources: 1.29 / 1.27 / 1.26 / 1.26 m).
+    ## Control, eq. (8), and the actuator
+    At every physics substep: `T_PD = kp (q_target - q) - kd q_dot`, then the motor's limits:
+    `T = clip(clip(T_PD, -T_m (1 + q_dot / w0), T_m (1 - q_dot / w0)), -share * T_m, share * T_m)`
+    with `T_m = motor_strength * T_max`. The outer clip is eq. (8): |T| never exceeds share x T_m.
+    The inner clip is what a geared DC motor with a voltage limit does (a deviation from the
+    paper's ideal torque source, which is `motor_no_load_speed=None`): the back-EMF leaves less
+    torque the faster the joint turns in the direction it drives (zero at the no-load speed w0),
+    and more when it brakes a joint turning against it, so braking is limited only by eq. (8)
+    (the current limit). Each joint also carries the reflected inertia of its motor's rotor
+    (`rotor_inertia`, J_rotor x gear ratio^2), added to the link the joint moves, about the joint
+    axis. Real geared joints have it; it is also what makes the physics converge: without it the
+    0.3 kg foot swings at about 0.002 kg·m², which the explicit PD and motor terms at 2 ms steps
+    cannot resolve, and the jumps depend on the physics rate and the solver iterations.
+    At the defaults (1 kHz, 10 solver iterations) two different scripted jumps reach within 3 % of
+    a 4 kHz, 100-iteration solve (tests/test_env.py::test_defaults_are_converged).
 
     ## Observation Space
     `Box(-inf, inf, (75,))` for one leg, `(136,)` for two legs: eq. (2),
@@ -194,7 +199,7 @@ class RangerJumpEnv(gym.Env):
     | p_dot | 22-36 | 38-64 | pelvis velocity, then leg-link origin velocities minus it, pelvis axes, L x 3 | m/s |
     | Theta | 37-56 | 65-100 | body orientations, world frame, quaternion (x, y, z, w), L x 4 | - |
     | Theta_dot | 57-71 | 101-127 | body angular velocities, world frame, L x 3 | rad/s |
-    | a | 72-74 | 128-135 | joint torques applied in the last substep, joint order above | N·m |
+    | a | 72-74 | 128-135 | joint torques applied in the last substep / T_max, joint order above | - |
     `obs_layout(legs)` returns these ranges as slices.
 
     ## Rewards, eqs. (3)-(6), (9)
@@ -228,11 +233,10 @@ class RangerJumpEnv(gym.Env):
     | torque_limit | 50.0 | T_max of eq. (8) [N·m], > 0 |
     | render_mode | None | None, "human" (PyBullet GUI) or "rgb_array" (offscreen image) |
     | kp | (300, 300, 300, 300) | P gains of HAA, HFE, KFE, APD [N·m/rad]: 150 N·m at 0.5 rad error |
-    | kd | (5, 5, 5, 0.5) | D gains [N·m·s/rad]; the 0.3 kg foot swings at about 0.002 kg·m², so a |
-    |    |                | larger APD gain makes the explicit damping unstable at 500 Hz (chatter) |
-    | physics_hz | 500 | physics rate; with ideal sources 1 kHz changes open-loop jumps by < 5 % |
-    | control_hz | 50 | policy rate; must divide physics_hz |
-    | max_episode_seconds | 10.0 | episode time limit (truncation) |
+    | kd | (5, 5, 5, 5) | D gains [N·m·s/rad]: about critically damped on the foot with its rotor inertia |
+    | physics_hz | 1000 | physics rate [Hz]: the lowest rate at which the scripted jumps converge within 3 % |
+    | control_hz | 50 | policy rate [Hz]; must divide physics_hz |
+    | max_episode_seconds | 10.0 | episode time limit (truncation) [s] |
     | k_h | 100.0 | height reward gain K_h |
     | h_stimulus | 0.05 | h above which height is rewarded [m] |
     | h_penalty | -0.20 | h below which squatting is penalised [m] |
@@ -243,13 +247,20 @@ class RangerJumpEnv(gym.Env):
     |       |       | above the ground. Landings from 1 m can sink below -0.4 m and recover |
     | h_kmin | 0.15 | fall when a knee is lower than this [m] (0.38 m standing) |
     | init_pose_deg | (10, -20, 10) | standing HFE, KFE, APD [deg]: slightly bent knees |
-    | reset_noise | 0.02 | joint-angle noise at reset [rad] |
-    | solver_iterations | 10 | PyBullet solver iterations (its default, 50, runs 1.5x slower; the open-loop |
-    |                   |    | 100 N·m jump moves by < 2 % between them) |
+    | reset_noise | 0.02 | joint-angle noise at reset [rad]; the pelvis is then moved so the feet touch the ground |
+    | solver_iterations | 10 | PyBullet solver iterations (its default is 50; with rotor inertia the jumps |
+    |                   |    | change by < 1 % between 5 and 100) |
     | max_joint_velocity | 200.0 | PyBullet's joint-speed clamp [rad/s] (its default is 100) |
-    | motor_no_load_speed | 30.0 | w0 [rad/s] of the DC-motor line: the limit shrinks to T_max (1 - |q_dot| / w0), |
-    |                     |      | 0 at w0 and beyond. None: the paper's ideal torque source |
-    | friction | 1.0 | lateral friction of ground and feet |
+    | motor_no_load_speed | 30.0 | w0 [rad/s]: the joint speed at which a motor driving at full voltage has no |
+    |                     |      | torque left. None: the paper's ideal torque source |
+    | rotor_inertia | (0.02, 0.02, 0.02, 0.02) | reflected rotor inertia of the HAA, HFE, KFE, APD motors [kg·m²]: |
+    |               |        | e.g. a 5e-5 kg·m² rotor through a 20:1 gear; humanoid leg joints have 0.01-0.1 |
+    | motor_strength | 1.0 | factor on every motor's torque (1: T_max as given; 0.9: 10 % weaker motors) |
+    | friction | 1.0 | lateral friction of ground and robot links (PyBullet multiplies the two: 1.0) |
+    | mass_scale | 1.0 | factor on every link's mass and inertia (rotor inertia excluded) |
+    | obs_noise | 0.0 | std of Gaussian noise added to every observation value, in its own unit |
+    | normalize_torque_obs | True | a_t of eq. (2) as shares of T_max (the policy then sees the same inputs |
+    |                      |      | after a curriculum switch); False: in N·m |
     | render_size | (480, 360) | width, height of "rgb_array" images [px] |
     """
 
