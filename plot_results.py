@@ -660,12 +660,26 @@ def jump_test_text(eval_table: Table, row: int) -> str:
             f"{cell('num_jumps'):.0f} flights, {fell}")  # fmt: skip
 
 
+def robustness_text(folder: Path) -> str:
+    """Whether the run's robustness report (evaluate.py) passes its finer-solve check, and for which checkpoint."""
+    path = folder / "robustness.json"
+    if not path.is_file():
+        return "not tested"
+    try:
+        report = json.loads(path.read_text())
+        verdict = "passes" if report["passes"] else "fails"
+        checkpoint = Path(report["checkpoint"]).name
+    except (OSError, ValueError, KeyError, TypeError):
+        return "unreadable report"
+    return f"{verdict} ([report]({(folder / 'robustness.md').as_posix()}), {checkpoint})"
+
+
 def run_table(runs: Sequence[Run], root: Path) -> str:
     """One Markdown row per run, in the order of `runs`."""
     lines = [
-        "| run | experiment | seed | steps | wall time | last jump test | best jump test (steps) | paper, 30M steps |"
-        " command |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| run | experiment | seed | steps | wall time | last jump test | best jump test (steps) | finer solves |"
+        " paper, 30M steps | command |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for run in runs:
         steps = column(run.train, "global_step")
@@ -688,7 +702,7 @@ def run_table(runs: Sequence[Run], root: Path) -> str:
         steps_text = f"{done:,} of {total:,} (unfinished)" if unfinished else f"{done:,}"
         lines.append(
             f"| {name} | {describe_experiment(run)} | {run.seed if run.seed is not None else '-'} | "
-            f"{steps_text} | {wall} | {last} | {best} | {paper} | `{command}` |"
+            f"{steps_text} | {wall} | {last} | {best} | {robustness_text(run.folder)} | {paper} | `{command}` |"
         )
     return "\n".join(lines)
 

@@ -503,8 +503,22 @@ def test_table_has_a_row_per_run_with_the_papers_number(tmp_path: Path) -> None:
     a, b = rows[2].split(" | "), rows[3].split(" | ")
     assert a[0] == "| a_100" and a[1] == "one leg, 100 N·m" and a[2] == "3" and a[3] == "30,000,000"
     assert a[4] == "6 min"  # wall_time 0 ... 390 s
-    assert a[7] == "0.663 m (Fig. 6a)"
-    assert b[1] == "one leg, 100 → 50 N·m (switch at 10M)" and b[7] == "0.391 m (Fig. 6b)"
+    assert a[7] == "not tested" and a[8] == "0.663 m (Fig. 6a)"
+    assert b[1] == "one leg, 100 → 50 N·m (switch at 10M)" and b[8] == "0.391 m (Fig. 6b)"
+
+
+def test_table_shows_whether_the_robustness_report_passes(tmp_path: Path) -> None:
+    for name, passes in (("a", True), ("b", False)):
+        folder = write_run(tmp_path / name, t_a=100.0)
+        report = {"passes": passes, "checkpoint": str(folder / "checkpoints" / "ckpt_030000000.pt")}
+        (folder / "robustness.json").write_text(json.dumps(report))
+    write_run(tmp_path / "c", t_a=100.0)
+    (tmp_path / "c" / "robustness.json").write_text("{broken")
+    code, out, err = run_main(["table", str(tmp_path)])
+    assert code == 0, err
+    cells = [line.split(" | ")[7] for line in out.splitlines() if line.startswith("| ")][2:]
+    assert cells[0].startswith("passes ([report](") and "ckpt_030000000.pt" in cells[0]
+    assert cells[1].startswith("fails") and cells[2] == "unreadable report"
 
 
 def test_table_marks_unfinished_runs(tmp_path: Path) -> None:
