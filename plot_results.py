@@ -163,13 +163,16 @@ NOT_SETTINGS = {
     "legs", "t_a", "t_e", "curriculum_steps", "curriculum", "seed", "run_name", "results_dir", "resume",
     "tensorboard", "git_commit", "command", "versions", "machine", "resumed", "jump_test", "gui", "gif",
     "num_workers", "update_threads", "save_every", "batch_size", "minibatch_size", "num_iterations", "test_seeds",
-    "total_timesteps",  # a longer run of the same settings is the same experiment, drawn further
+    "robustness", "total_timesteps",  # a longer run of the same settings is the same experiment, drawn further
 }  # fmt: skip
 
 
 def run_settings(config: dict[str, Any]) -> tuple[tuple[str, str], ...]:
     """The other settings of a run as sorted (name, value) pairs; env_kwargs are spread out."""
-    out = {k: v for k, v in config.items() if k not in NOT_SETTINGS and k != "env_kwargs"}
+    out = {k: v for k, v in config.items() if k not in NOT_SETTINGS and k not in ("env_kwargs", "env_config")}
+    if isinstance(config.get("env_config"), dict):  # every env setting, resolved: compare those
+        out.update({k: v for k, v in config["env_config"].items() if k != "render_size"})
+        return tuple(sorted((k, json.dumps(v, sort_keys=True)) for k, v in out.items()))
     env_kwargs = config.get("env_kwargs")
     if isinstance(env_kwargs, str):
         try:
@@ -655,6 +658,8 @@ def jump_test_text(eval_table: Table, row: int) -> str:
     def cell(name: str) -> float:
         return float(column(eval_table, name)[row])
 
+    if not all(math.isfinite(cell(k)) for k in ("max_jump_height", "max_foot_clearance", "num_jumps", "fell")):
+        return "values missing"
     fell = "fell" if cell("fell") > 0 else "no fall"
     return (f"{cell('max_jump_height'):.2f} m, clearance {cell('max_foot_clearance'):.2f} m, "
             f"{cell('num_jumps'):.0f} flights, {fell}")  # fmt: skip
@@ -688,10 +693,12 @@ def run_table(runs: Sequence[Run], root: Path) -> str:
         n_eval = table_length(run.eval)
         last = jump_test_text(run.eval, n_eval - 1) if n_eval else "-"
         best = "-"
-        if n_eval:
-            heights = np.nan_to_num(column(run.eval, "max_jump_height"), nan=-math.inf)
-            i = int(np.argmax(heights))
+        heights = column(run.eval, "max_jump_height") if n_eval else np.array([])
+        if np.isfinite(heights).any():
+            i = int(np.nanargmax(heights))
             best = f"{heights[i]:.2f} m ({column(run.eval, 'global_step')[i] / 1e6:.2f}M)"
+        elif n_eval:
+            best = "values missing"
         paper = PAPER_RESULTS.get((run.legs, run.t_e, run.t_a), "-")
         config = run.config
         command = str(config.get("command", "-")).replace("|", "\\|")

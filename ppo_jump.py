@@ -24,7 +24,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -168,8 +168,10 @@ def check_args(args: Args) -> dict[str, Any]:
         raise UsageError(
             f"--num-workers must be between 0 and --num-envs - 1 ({args.num_envs - 1}), got {args.num_workers}"
         )
-    if args.eval_seconds <= 0:
-        raise UsageError(f"--eval-seconds must be > 0, got {args.eval_seconds}")
+    if not (math.isfinite(args.eval_seconds) and args.eval_seconds > 0):
+        raise UsageError(f"--eval-seconds must be a finite number > 0, got {args.eval_seconds}")
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
     if (args.num_envs * args.num_steps) % args.num_minibatches:
         raise UsageError(
             f"--num-minibatches ({args.num_minibatches}) must divide num_envs x num_steps "
@@ -193,6 +195,51 @@ def parse_env_kwargs(text: str) -> dict[str, Any]:
     if unknown:
         raise UsageError(f"--env-kwargs: unknown argument(s) {unknown}; allowed: {sorted(allowed)}")
     return kwargs
+
+
+# Flags that say where and how fast a run goes, not what it learns: a resumed run takes these from
+# the command line and every other setting from its config.json.
+RUN_ONLY_FLAGS = (
+    "results_dir",
+    "run_name",
+    "resume",
+    "num_workers",
+    "update_threads",
+    "tensorboard",
+    "jump_test",
+    "gui",
+    "gif",
+    "test_seeds",
+    "robustness",
+    "batch_size",
+    "minibatch_size",
+    "num_iterations",
+)
+
+
+def resume_settings(args: Args, saved: dict[str, Any]) -> None:
+    """Set every training setting of `args` to the saved run's; refuse a flag given with another value."""
+    defaults = Args()
+    for f in fields(Args):
+        if f.name in RUN_ONLY_FLAGS or f.name not in saved:
+            continue
+        given, old = getattr(args, f.name), saved[f.name]
+        if f.name == "env_kwargs":  # saved parsed, given as JSON text
+            given, old = parse_env_kwargs(given), old if isinstance(old, dict) else parse_env_kwargs(old)
+            default = {}
+        else:
+            default = getattr(defaults, f.name)
+        if f.name == "total_timesteps" and given != default and given > old:  # a longer run: allowed, recorded
+            print(f"extending the run from {old:,} to {given:,} steps; the learning-rate schedule is stretched over "
+                  "the new length from here on (recorded in config.json)", flush=True)  # fmt: skip
+            saved.setdefault("extended", []).append({"from": old, "to": given})
+            saved["total_timesteps"] = given
+            continue
+        if given != default and given != old:
+            flag = "--" + f.name.replace("_", "-")
+            raise UsageError(f"--resume: {flag} is {given} but the run was made with {old}; a run continues with "
+                             "its own settings (leave the flag out, or start a new run with --run-name)")  # fmt: skip
+        setattr(args, f.name, json.dumps(old) if f.name == "env_kwargs" else old)
 
 
 def full_env_config(legs: int, torque_limit: float, env_kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -284,11 +331,18 @@ class EnvGroup:
             env.close()
 
 
-def _worker(conn, make_env, legs: int, torque_limit: float, env_kwargs: dict[str, Any], seeds: list[int]) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is handled by the trainer, which then closes us
+def _worker(conn, make_env, legs: int, torque_limit: float, env_kwargs: dict[str, Any], seeds: list[int],
+            parent: int) -> None:  # fmt: skip
+    # Ctrl-C, and SIGTERM sent to the whole process group (timeout, Slurm, kill -TERM -PGID), are the
+    # trainer's to handle: it finishes the iteration with our help, checkpoints, and then closes us.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     group = EnvGroup(make_env, legs, torque_limit, env_kwargs, seeds)
     try:
         while True:
+            while not conn.poll(1.0):
+                if os.getppid() != parent:  # the trainer was killed (kill -9): nobody will close us
+                    return
             cmd, data = conn.recv()
             if cmd == "close":
                 break
@@ -316,8 +370,8 @@ class VecEnv:
         self.conns, self.procs = [], []
         for chunk in chunks[1:]:
             parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_worker, args=(child, make_env, legs, torque_limit, env_kwargs, chunk),
-                               daemon=True)  # fmt: skip
+            proc = ctx.Process(target=_worker, args=(child, make_env, legs, torque_limit, env_kwargs, chunk,
+                                                     os.getpid()), daemon=True)  # fmt: skip
             proc.start()
             child.close()
             self.conns.append(parent)
@@ -449,7 +503,14 @@ def agent_from_checkpoint(ckpt: dict[str, Any]) -> Agent:
 def load_policy(path: str | Path):
     """(act, config) of a checkpoint: act(obs) gives the mean action, normalisation included."""
     ckpt = load_checkpoint(path)
-    return policy_of(agent_from_checkpoint(ckpt)), ckpt["config"]
+    try:
+        agent = agent_from_checkpoint(ckpt)
+        cfg = ckpt["config"]
+        _ = cfg["legs"], cfg["t_a"], cfg["seed"]
+    except (KeyError, RuntimeError, TypeError, AttributeError, IndexError) as e:
+        raise UsageError(f"checkpoint {path} does not fit together (its weights and config disagree, or a key "
+                         f"is missing: {type(e).__name__}: {str(e).splitlines()[0][:200]})") from None  # fmt: skip
+    return policy_of(agent), cfg
 
 
 def policy_of(agent: Agent):
@@ -471,11 +532,13 @@ def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, 
               make_env=RangerJumpEnv) -> dict[str, float]:  # fmt: skip
     """Roll out the mean action for `seconds` at T_A; the paper's figure is max_jump_height.
 
-    A jump is a flight (no body on the ground) of at least MIN_FLIGHT_SECONDS that ends in a
-    landing, not in a fall. `frames` (a list) collects rendered images when given.
+    A jump is a flight (no body touches the ground at any physics substep) of at least
+    MIN_FLIGHT_SECONDS that ends in a landing, not in a fall; one still in the air at the end is
+    not counted. `frames` (a list) collects rendered images when given.
     """
     env = make_env(legs=legs, torque_limit=t_a, render_mode=render_mode,
                    **{**env_kwargs, "max_episode_seconds": seconds})  # fmt: skip
+    env.watch_substep_contacts = True  # flights see every physics substep, not only the 50 Hz samples
     obs, info = env.reset(seed=seed)
     max_h, max_clear, airtime, flights, flight, fell = 0.0, info["foot_clearance"], 0.0, 0, 0.0, False
     for _ in range(env.max_steps):
@@ -483,7 +546,7 @@ def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, 
         if frames is not None:
             frames.append(env.render())
         max_h, max_clear = max(max_h, info["jump_height"]), max(max_clear, info["foot_clearance"])
-        if info["airborne"]:
+        if info.get("airborne_all_step", info["airborne"]):
             airtime += env.control_dt
             flight += env.control_dt
         else:
@@ -544,6 +607,18 @@ class CsvLog:
         self.writer.writerow({k: ("" if v is None else v) for k, v in row.items()})
         self.file.flush()
 
+    def read_rows(self) -> list[dict[str, str]]:
+        with open(self.path, newline="") as f:
+            return [r for r in csv.DictReader(f) if r.get("global_step") and self._complete(r)]
+
+    def add_sorted(self, new_rows: list[dict[str, Any]]) -> None:
+        """Add rows that belong before the end (a jump test a kill interrupted), keeping steps in order."""
+        rows = self.read_rows() + [{k: ("" if v is None else v) for k, v in r.items()} for r in new_rows]
+        self.file.close()
+        self._rewrite(sorted(rows, key=lambda r: int(float(r["global_step"]))))
+        self.file = open(self.path, "a", newline="")
+        self.writer = csv.DictWriter(self.file, self.columns)
+
     def close(self) -> None:
         self.file.close()
 
@@ -602,36 +677,35 @@ class StopFlag:
 
 def train(args: Args, make_env=RangerJumpEnv) -> Path:
     """Run PPO; `make_env` (RangerJumpEnv's signature) lets the tests train on a task whose answer is known."""
-    env_kwargs = check_args(args)
-    env_config = full_env_config(args.legs, args.t_a, env_kwargs)
-    args.batch_size = args.num_envs * args.num_steps
-    args.minibatch_size = args.batch_size // args.num_minibatches
-    args.num_iterations = math.ceil(args.total_timesteps / args.batch_size)
+    check_args(args)
     args.run_name = args.run_name or args.default_run_name()
     run_dir = Path(args.results_dir) / args.run_name
     ckpt_dir = run_dir / "checkpoints"
-
+    found = sorted(ckpt_dir.glob("ckpt_*.pt"))
     start_ckpt = None
-    if args.resume:
-        found = sorted(ckpt_dir.glob("ckpt_*.pt"))
-        if not found:
-            raise UsageError(f"--resume: no checkpoint in {ckpt_dir} to resume from")
+    if args.resume and found:
         start_ckpt = load_checkpoint(found[-1])
-        saved = start_ckpt["config"]
-        for key in ("legs", "t_a", "t_e", "curriculum_steps", "seed", "num_envs", "num_steps", "hidden"):
-            if saved[key] != getattr(args, key):
-                raise UsageError(f"--resume: --{key.replace('_', '-')} is {getattr(args, key)} but the run used "
-                                 f"{saved[key]}; pass the run's own flags")  # fmt: skip
-        if "env_config" in saved:
-            changed = sorted(k for k in set(saved["env_config"]) | set(env_config)
-                             if saved["env_config"].get(k) != env_config.get(k))  # fmt: skip
-            if changed:
-                raise UsageError(f"--resume: the env settings differ from the run's ({', '.join(changed)}); a run "
-                                 "continues in the env it was trained in: pass its own --env-kwargs")  # fmt: skip
-        elif saved.get("env_kwargs", {}) != env_kwargs:
-            raise UsageError("--resume: --env-kwargs differ from the run's; pass its own --env-kwargs")
-    elif run_dir.exists() and any(run_dir.iterdir()):
+        resume_settings(args, start_ckpt["config"])
+    elif found:
         raise UsageError(f"{run_dir} already holds a run: pass --resume to continue it or --run-name for a new one")
+    elif run_dir.exists() and any(run_dir.iterdir()):  # killed before its first checkpoint: nothing to keep
+        print(f"{run_dir} has no checkpoint yet (a run stopped before its first one): starting it afresh", flush=True)
+        for name in ("train.csv", "eval.csv", "config.json"):
+            (run_dir / name).unlink(missing_ok=True)
+        for events in run_dir.glob("events.out.tfevents.*"):
+            events.unlink()
+    env_kwargs = check_args(args)
+    env_config = full_env_config(args.legs, args.t_a, env_kwargs)
+    if start_ckpt is not None and "env_config" in start_ckpt["config"]:
+        saved_env = start_ckpt["config"]["env_config"]
+        changed = sorted(k for k in set(saved_env) | set(env_config) if saved_env.get(k) != env_config.get(k))
+        if changed:  # the same kwargs under other defaults: the run continues in the env it was trained in
+            print(f"note: today's env defaults differ from the run's in {', '.join(changed)}; the run keeps its own",
+                  flush=True)  # fmt: skip
+            env_config = dict(saved_env)
+    args.batch_size = args.num_envs * args.num_steps
+    args.minibatch_size = args.batch_size // args.num_minibatches
+    args.num_iterations = math.ceil(args.total_timesteps / args.batch_size)
     ckpt_dir.mkdir(parents=True, exist_ok=True)
 
     # Reproducibility: same seed and flags, same numbers (on the same machine).
@@ -649,8 +723,11 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
             start_ckpt["stage"],
         )
     limit = t_e if stage == 1 else args.t_a
-    # A resumed run reseeds its envs: their mid-episode states are not in the checkpoint.
-    env_seed = args.seed * 1000 + (first_iteration - 1) * args.num_envs
+    # A resumed run reseeds its envs (their mid-episode states are not in the checkpoint), with seeds
+    # drawn from (seed, iteration) so that they do not repeat another run's.
+    env_seed = args.seed * 1000
+    if start_ckpt is not None:
+        env_seed = int(np.random.SeedSequence([args.seed, first_iteration]).generate_state(1)[0]) % 2**31
     envs = VecEnv(args.num_envs, args.num_workers, args.legs, limit, env_config, env_seed, make_env)
     obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
 
@@ -702,6 +779,25 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
         print(f"checkpoint {name}: jump test at {args.t_a:g} N·m: max jump height {result['max_jump_height']:.3f} m, "
               f"{result['num_jumps']} jumps, {'fell' if result['fell'] else 'did not fall'}", flush=True)  # fmt: skip
 
+    if start_ckpt is not None:
+        steps_logged = {int(float(r["global_step"])) for r in train_log.read_rows()}
+        lost = [k for k in range(args.batch_size, global_step + 1, args.batch_size) if k not in steps_logged]
+        if lost:  # e.g. an OS crash after the checkpoint was synced but before the CSV reached the disk
+            print(f"warning: train.csv lacks {len(lost)} row(s) that the checkpoint covers (first at step "
+                  f"{lost[0]:,}); they cannot be recovered and stay a gap in the log", flush=True)  # fmt: skip
+        tested = {r["checkpoint"] for r in eval_log.read_rows()}
+        missing = []
+        for path in found:  # checkpoints whose jump test a kill interrupted
+            if path.name not in tested:
+                ckpt = load_checkpoint(path)
+                result = jump_test(policy_of(agent_from_checkpoint(ckpt)), args.legs, args.t_a, args.eval_seconds,
+                                   env_config, seed=args.seed, make_env=make_env)  # fmt: skip
+                missing.append({"global_step": ckpt["global_step"], "stage": ckpt["stage"], "torque_limit": args.t_a,
+                                **result, "checkpoint": path.name})  # fmt: skip
+                print(f"jump test of {path.name}, missing from eval.csv: done", flush=True)
+        if missing:
+            eval_log.add_sorted(missing)
+
     # storage for one rollout
     obs_buf = torch.zeros((args.num_steps, args.num_envs, obs_dim))
     raw_obs_buf = torch.zeros((args.num_steps, args.num_envs, obs_dim))
@@ -719,6 +815,8 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
     stop = StopFlag()
     next_obs_raw = torch.as_tensor(envs.reset())
     next_done = torch.zeros(args.num_envs)
+    # running discounted return of each env's episode, for the reward scale; a resumed run starts new
+    # episodes (its envs are reseeded), so their returns start at 0 as well
     disc_return = np.zeros(args.num_envs)
     if start_ckpt is None:
         checkpoint_and_test(0)
@@ -872,6 +970,8 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
 
 
 def jump_test_cli(args: Args) -> None:
+    if not (math.isfinite(args.eval_seconds) and args.eval_seconds > 0):
+        raise UsageError(f"--eval-seconds must be a finite number > 0, got {args.eval_seconds}")
     if args.test_seeds < 0 or (args.test_seeds and (args.gui or args.gif)):
         raise UsageError(f"--test-seeds must be >= 0 and goes without --gui and --gif, got {args.test_seeds}")
     if args.robustness:

@@ -328,6 +328,9 @@ class RangerJumpEnv(gym.Env):
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
         self._torques = [0.0] * n
         self._steps = 0
+        # The jump test sets this: info["airborne_all_step"] is then True only if no body touched the
+        # ground at any physics substep of the step (a touch-and-go between two control steps counts).
+        self.watch_substep_contacts, self._touched = False, False
 
     # ------------------------------------------------------------------ setup
     def _connect(self, physics_hz: int, solver_iterations: int) -> None:
@@ -476,10 +479,13 @@ class RangerJumpEnv(gym.Env):
         # eq. (7): p_target onto the joint ranges, T_lim onto a share of T_max.
         target = (self.joint_lower + (a[:n] + 1.0) * 0.5 * (self.joint_upper - self.joint_lower)).tolist()
         bound = ((a[n:] + 1.0) * 0.5 * self.torque_limit * self.motor_strength).tolist()
+        self._touched = False
         self._torques = self._pd_substeps(target, bound)
         self._steps += 1
 
         obs, info = self._observe()
+        if self.watch_substep_contacts:
+            info["airborne_all_step"] = info["airborne"] and not self._touched
         reward, terms, fell = self._reward(info)
         info.update(terms)
         truncated = self._steps >= self.max_steps and not fell
@@ -504,6 +510,8 @@ class RangerJumpEnv(gym.Env):
                 tau[i] = b if t > b else (-b if t < -b else t)
             self._motor(robot, joints, pb.TORQUE_CONTROL, forces=tau)
             self._step_sim()
+            if self.watch_substep_contacts and not self._touched:
+                self._touched = bool(self._contacts(robot, self._plane))
         return tau
 
     def action_for(self, joint_deg, share) -> np.ndarray:

@@ -543,3 +543,29 @@ def test_exclude_leaves_subfolders_out(tmp_path: Path) -> None:
     assert "a_100" in out and "e1" not in out
     code, out, _ = run_main(["table", str(tmp_path)])
     assert "exploration/e1" in out
+
+
+def test_archived_runs_stay_out_unless_asked_for(tmp_path: Path) -> None:
+    write_run(tmp_path / "a_100", t_a=100.0)
+    write_run(tmp_path / "archive" / "old_100", t_a=100.0)
+    code, out, err = run_main(["table", str(tmp_path)])
+    assert code == 0, err
+    assert "a_100" in out and "old_100" not in out
+    code, out, _ = run_main(["table", str(tmp_path), "--exclude"])
+    assert "archive/old_100" in out
+
+
+def test_missing_jump_heights_are_said_to_be_missing(tmp_path: Path) -> None:
+    folder = write_run(tmp_path / "a", t_a=100.0)
+    lines = (folder / "eval.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    broken = []
+    for line in lines[1:]:
+        cells = line.split(",")
+        cells[header.index("max_jump_height")] = "nan"
+        broken.append(",".join(cells))
+    (folder / "eval.csv").write_text("\n".join([lines[0], *broken]) + "\n")
+    code, out, err = run_main(["table", str(tmp_path)])
+    assert code == 0, err
+    row = [line for line in out.splitlines() if line.startswith("| a ")][0]
+    assert "values missing" in row and "nan" not in row and "inf" not in row

@@ -191,6 +191,11 @@ def test_existing_run_is_not_overwritten(tmp_path):
         (["--env-kwargs", '{"k_hh": 1}'], "unknown argument"),
         (["--env-kwargs", "not json"], "must be a JSON object"),
         (["--jump-test", "/nonexistent/ckpt.pt"], "does not exist"),
+        (["--env-kwargs", '{"k_h": "abc"}'], "k_h must be a finite number"),
+        (["--env-kwargs", '{"physics_hz": 333}'], "physics_hz (333) must be a positive multiple"),
+        (["--env-kwargs", '{"legs": 2}'], "unknown argument"),
+        (["--eval-seconds", "nan"], "--eval-seconds must be a finite number"),
+        (["--seed", "-1"], "--seed must be >= 0"),
     ],
 )  # fmt: skip
 def test_bad_input_is_one_line_and_exit_2(tmp_path, flags, message):
@@ -198,6 +203,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, flags, message):
     assert r.returncode == 2
     assert message in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not any(tmp_path.iterdir()), "bad input left files behind"
 
 
 def test_corrupt_checkpoint_is_reported(tmp_path):
@@ -337,9 +343,8 @@ def test_config_records_every_env_argument_and_a_changed_default_replays_the_sam
 def test_resume_with_other_env_settings_is_refused(tmp_path):
     args = tiny_args(tmp_path, total_timesteps=1024, save_every=512)
     ppo_jump.train(args)
-    r = run_cli("--results-dir", str(tmp_path), "--num-envs", "4", "--num-steps", "128", "--total-timesteps", "2048",
-                "--resume", "--env-kwargs", '{"friction": 0.8}')  # fmt: skip
-    assert r.returncode == 2 and "env settings differ" in r.stderr and "friction" in r.stderr, r.stderr
+    r = run_cli("--results-dir", str(tmp_path), "--resume", "--env-kwargs", '{"friction": 0.8}')
+    assert r.returncode == 2 and "--env-kwargs" in r.stderr and "friction" in r.stderr, r.stderr
 
 
 def test_robustness_report_is_written_into_the_run_folder(tmp_path):
