@@ -26,7 +26,8 @@ import torch
 import tyro
 
 import ppo_jump
-from ranger_env import SCRIPTED_JUMPS, STANDING_POSE_DEG, RangerJumpEnv, open_loop_jump, scripted_jump
+from evaluate import open_loop_jump
+from ranger_env import SCRIPTED_JUMPS, STANDING_POSE_DEG, RangerJumpEnv, scripted_jump
 
 
 @dataclass

@@ -1,25 +1,144 @@
-"""Robustness report of a checkpoint: its jump test under finer solves and perturbed worlds.
+"""Evaluation of a trained policy: the paper's jump test, robustness report, filmstrip, GIF, GUI replay.
 
-    python evaluate.py results/RUN/checkpoints/ckpt_003002368.pt          # writes results/RUN/robustness.md
-    python ppo_jump.py --jump-test CKPT --robustness                      # the same
+    python evaluate.py jump-test CKPT [--seeds 10] [--gui] [--gif jump.gif]   # the 30-s jump test (Sect. 5)
+    python evaluate.py robustness CKPT       # finer solves and perturbed worlds, into the run folder
+    python evaluate.py filmstrip CKPT --out strip.png [--gif jump.gif]        # Fig. 5/7-style snapshots
 
-A learned jump counts only if it is not an artefact of the solver: from reset seeds 0-4 it must
-keep jumping without a fall, and within 10 % of its height at the trained settings, when the same
-physics is solved at twice the physics rate and with five times the solver iterations. The other
-conditions (friction, link masses, motor strength, sensor noise) are reported, not required.
+Every test builds the env from the checkpoint's own config.json (`env_config`), so a checkpoint
+replays in the env it was trained in. One rollout loop (`rollout`) and one definition of a
+flight (`find_flights`) serve them all; ppo_jump.py's `--jump-test` calls the same functions.
+
+A learned jump counts only if it is not an artefact of the solver: in the robustness report,
+from reset seeds 0-4 it must keep jumping without a fall, and within 10 % of its height at the
+trained settings, when the same physics is solved at twice the physics rate and with five
+times the solver iterations. The other conditions (friction, link masses, motor strength,
+sensor noise) are reported, not required.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import multiprocessing as mp
 import sys
 import time
-from dataclasses import dataclass
+from collections.abc import Callable, Container, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
+import numpy as np
 import tyro
+
+from ranger_env import SCRIPTED_JUMPS, RangerJumpEnv
+
+# ============================================================================ one rollout, one flight
+MIN_FLIGHT_SECONDS = 0.06  # a flight shorter than this (3 control steps) is contact chatter, not a jump
+
+
+@dataclass
+class Trace:
+    """One rollout of a deterministic policy, per control step (the state after step k+1)."""
+
+    start_clearance: float  # m, foot clearance after the reset
+    heights: np.ndarray  # m, jump height h
+    clearance: np.ndarray  # m, lowest foot point above the ground
+    airborne: np.ndarray  # bool: no body touched the ground at any physics substep of the step
+    terminated: bool  # the rollout ended in a fall
+    frames: dict[int, np.ndarray] = field(default_factory=dict)
+    dt: float = 0.02  # s per control step
+
+
+def rollout(env: Any, act: Callable[[np.ndarray], np.ndarray], steps: int, seed: int,
+            render_at: Container[int] = (), render_all: bool = False) -> Trace:  # fmt: skip
+    """Run `act` for up to `steps` control steps (until a fall or the env's time limit)."""
+    env.watch_substep_contacts = True  # flights see every physics substep, not only the 50 Hz samples
+    obs, info = env.reset(seed=seed)
+    start = float(info["foot_clearance"])
+    heights, clearance, airborne, frames = [], [], [], {}
+    terminated = False
+    for k in range(steps):
+        obs, _, terminated, truncated, info = env.step(act(obs))
+        heights.append(float(info["jump_height"]))
+        clearance.append(float(info["foot_clearance"]))
+        airborne.append(bool(info.get("airborne_all_step", info["airborne"])))
+        if render_all or k in render_at:
+            frames[k] = env.render()
+        if terminated or truncated:
+            break
+    return Trace(start, np.array(heights), np.array(clearance), np.array(airborne, dtype=bool), bool(terminated),
+                 frames, float(env.control_dt))  # fmt: skip
+
+
+def find_flights(trace: Trace, min_seconds: float = MIN_FLIGHT_SECONDS) -> list[tuple[int, int]]:
+    """The jumps of a rollout, as (take-off, landing) step indices; landing is the first grounded step.
+
+    A flight is a stretch of steps with no ground contact at any substep, at least `min_seconds`
+    long, that ends in a landing: not in a fall, and not still in the air when the rollout ends.
+    """
+    flags = np.concatenate([[0], trace.airborne.astype(int), [0]])
+    edges = np.diff(flags)
+    pairs = zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist())
+    n = len(trace.airborne)
+    landed = [(a, b) for a, b in pairs if b < n and not (trace.terminated and b == n - 1)]
+    return [(a, b) for a, b in landed if (b - a) * trace.dt >= min_seconds - 1e-9]
+
+
+# ============================================================================ the jump test (Sect. 5)
+def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, Any], seed: int = 0,
+              render_mode: str | None = None, frames: list | None = None,
+              make_env=RangerJumpEnv) -> dict[str, float]:  # fmt: skip
+    """Roll out the mean action for `seconds` at T_A; the paper's figure is max_jump_height.
+
+    num_jumps counts the flights of `find_flights`; airtime is every step in the air. `frames`
+    (a list) collects rendered images when given.
+    """
+    env = make_env(legs=legs, torque_limit=t_a, render_mode=render_mode,
+                   **{**env_kwargs, "max_episode_seconds": seconds})  # fmt: skip
+    trace = rollout(env, act, env.max_steps, seed, render_all=frames is not None)
+    env.close()
+    if frames is not None:
+        frames.extend(trace.frames[k] for k in sorted(trace.frames))
+    return {
+        "max_jump_height": max(0.0, float(trace.heights.max(initial=0.0))),
+        "max_foot_clearance": max(trace.start_clearance, float(trace.clearance.max(initial=-math.inf))),
+        "airtime": _airtime(trace),
+        "num_jumps": len(find_flights(trace)),
+        "fell": int(trace.terminated),
+    }
+
+
+def _airtime(trace: Trace) -> float:
+    airtime = 0.0
+    for airborne in trace.airborne:  # summed step by step, as the logs always have been
+        if airborne:
+            airtime += trace.dt
+    return airtime
+
+
+def open_loop_jump(legs: int, torque_limit: float, jump: str = "crouch", **env_kwargs) -> dict[str, float]:
+    """Run a scripted jump (`ranger_env.SCRIPTED_JUMPS`) for 1.6 s; the highest jump_height and
+    foot_clearance [m] of its first flight (up to its first landing, or a fall).
+
+    After the first landing these open-loop jumps often tumble, and a tumble is chaotic: it says
+    nothing about the accuracy of the physics, while the first flight's apex does (it is set by
+    the push-off).
+    """
+    policy = SCRIPTED_JUMPS[jump]
+    env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_kwargs)
+    clock = {"k": 0}
+
+    def act(_obs):
+        a = policy(env, clock["k"] * env.control_dt)
+        clock["k"] += 1
+        return a
+
+    trace = rollout(env, act, int(1.6 / env.control_dt), seed=0)
+    env.close()
+    flights = find_flights(trace)
+    end = flights[0][1] + 1 if flights else len(trace.heights)
+    return {"jump_height": float(trace.heights[:end].max()), "foot_clearance": float(trace.clearance[:end].max())}
+
 
 OBS_NOISE_SIGMA = 0.02  # std of the Gaussian noise added to every observation value, in its own unit
 SOLVE_TOLERANCE = 0.10  # a finer solve may change the max jump height by at most this fraction
@@ -49,7 +168,7 @@ def _one_test(job: tuple) -> tuple[str, int, dict[str, float]]:
     checkpoint, name, overrides, seed, seconds = job
     act, cfg = ppo_jump.load_policy(checkpoint)
     env_config = {**ppo_jump.env_config_of(cfg), **overrides}
-    result = ppo_jump.jump_test(act, cfg["legs"], cfg["t_a"], seconds, env_config, seed=seed)
+    result = jump_test(act, cfg["legs"], cfg["t_a"], seconds, env_config, seed=seed)
     return name, seed, result
 
 
@@ -165,10 +284,197 @@ def write_report(checkpoint: str | Path, seeds: int = 5, seconds: float = 30.0, 
     return out / "robustness.md"
 
 
+# ============================================================================ filmstrip and GIF (Fig. 5, 7)
+def highest_flight(trace: Trace) -> tuple[int, int] | None:
+    """The flight with the highest apex (the first one on a tie); None when there is no flight."""
+    flights = find_flights(trace)
+    if not flights:
+        return None
+    return max(flights, key=lambda f: float(np.max(trace.heights[f[0] : f[1]])))
+
+
+def jump_window(trace: Trace, margin: int) -> tuple[int, int, int]:
+    """(start, stop, take-off) of the highest jump: `margin` steps before take-off to `margin`
+    steps after landing. Without any flight, a window around the highest point instead."""
+    n = len(trace.heights)
+    flight = highest_flight(trace)
+    if flight is None:
+        apex = int(np.argmax(trace.heights))
+        half = max(margin, 1)
+        return max(0, apex - half), min(n, apex + half + 1), apex
+    takeoff, landing = flight
+    return max(0, takeoff - margin), min(n, landing + 1 + margin), takeoff
+
+
+def pick_frames(start: int, stop: int, count: int) -> np.ndarray:
+    """`count` indices evenly spaced over [start, stop), first and last included; no repeats."""
+    return np.unique(np.linspace(start, stop - 1, max(count, 1)).round().astype(int))
+
+
+def tile_frames(frames: Sequence[np.ndarray], columns: int | None = None, pad: int = 4,
+                background: int = 255) -> np.ndarray:  # fmt: skip
+    """Frames (each HxWx3 or HxWx4 uint8, all one size) tiled left to right, then top to bottom,
+    `pad` pixels apart: a one-row filmstrip by default, else `columns` per row."""
+    if not frames:
+        raise ValueError("no frames to tile")
+    height, width = frames[0].shape[:2]
+    if any(f.ndim != 3 or f.shape[:2] != (height, width) or f.shape[2] < 3 for f in frames):
+        raise ValueError("frames must all be HxWx3 (or HxWx4) images of one size")
+    cols = len(frames) if columns is None else max(1, min(columns, len(frames)))
+    rows = math.ceil(len(frames) / cols)
+    shape = (rows * height + (rows - 1) * pad, cols * width + (cols - 1) * pad, 3)
+    canvas = np.full(shape, background, dtype=np.uint8)
+    for i, frame in enumerate(frames):
+        top = (i // cols) * (height + pad)
+        left = (i % cols) * (width + pad)
+        canvas[top : top + height, left : left + width] = frame[..., :3]
+    return canvas
+
+
+def label_frame(frame: np.ndarray, text: str) -> np.ndarray:
+    """A copy of `frame` with `text` in its top-left corner on a white box."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    image = Image.fromarray(np.ascontiguousarray(frame[..., :3], dtype=np.uint8))
+    draw = ImageDraw.Draw(image)
+    font = ImageFont.load_default(size=max(10, image.height // 16))
+    box = draw.textbbox((4, 2), text, font=font)
+    draw.rectangle((box[0] - 2, box[1] - 1, box[2] + 2, box[3] + 1), fill=(255, 255, 255))
+    draw.text((4, 2), text, fill=(0, 0, 0), font=font)
+    return np.asarray(image)
+
+
 @dataclass
-class Args:
-    checkpoint: tyro.conf.Positional[Path]
-    """a checkpoint written by ppo_jump.py"""
+class JumpClip:
+    """The frames of one jump, ready to tile or animate."""
+
+    strip: list[np.ndarray]  # the evenly spaced frames, labelled
+    movie: list[np.ndarray]  # every frame of the window, labelled (empty unless asked for)
+    apex: float  # m, highest jump height in the window
+    dt: float  # s between movie frames
+
+
+class RenderError(Exception):
+    """The replay could not render the frames asked for."""
+
+
+def record_jump(env: Any, act: Callable[[np.ndarray], np.ndarray], *, seconds: float = 30.0, frames: int = 8,
+                margin_s: float = 0.2, seed: int = 0, movie: bool = False) -> JumpClip:  # fmt: skip
+    """Find the highest jump of a jump test, then replay the test to render it.
+
+    The first pass records heights only (rendering 30 s of frames would cost time and memory);
+    the second, from the same seed with the deterministic policy, renders just the window.
+    """
+    dt = float(env.control_dt)
+    steps = max(1, round(seconds / dt))
+    trace = rollout(env, act, steps, seed)
+    if not trace.airborne.any():
+        print("note: the robot never leaves the ground; showing the highest point instead", file=sys.stderr)
+    start, stop, takeoff = jump_window(trace, round(margin_s / dt))
+    chosen = pick_frames(start, stop, frames)
+    wanted = set(range(start, stop)) if movie else set(chosen.tolist())
+    replay = rollout(env, act, stop, seed, render_at=wanted)
+    if len(replay.heights) < stop or not np.allclose(replay.heights, trace.heights[:stop], atol=1e-6):
+        print("warning: the replay differs from the first run (non-deterministic env?): the frames may not show "
+              "the highest jump", file=sys.stderr)  # fmt: skip
+    missing = wanted - replay.frames.keys()
+    if missing:
+        raise RenderError(f"the replay ended before step {min(missing)}; cannot render the jump")
+
+    def labelled(k: int) -> np.ndarray:
+        return label_frame(np.asarray(replay.frames[k]), f"t={(k - takeoff) * dt:+.2f} s  h={trace.heights[k]:.2f} m")
+
+    return JumpClip(
+        strip=[labelled(k) for k in chosen],
+        movie=[labelled(k) for k in range(start, stop)] if movie else [],
+        apex=float(trace.heights[start:stop].max()),
+        dt=dt,
+    )
+
+
+def save_gif(frames: Sequence[np.ndarray], dt: float, path: Path, max_fps: float = 50.0) -> None:
+    """Real-time GIF, dropping frames to stay at or below `max_fps`: browsers slow down GIFs
+    with delays under 20 ms."""
+    from PIL import Image
+
+    stride = max(1, math.ceil(1.0 / (dt * max_fps) - 1e-6))
+    images = [Image.fromarray(np.asarray(f)[..., :3]) for f in frames[::stride]]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 * dt * stride), loop=0)
+
+
+# ============================================================================ command line
+class UsageError(Exception):
+    """A mistake of the user's: printed as one line, exit code 2."""
+
+
+def _policy(checkpoint: Path):
+    import ppo_jump
+
+    try:
+        act, cfg = ppo_jump.load_policy(checkpoint)
+    except ppo_jump.UsageError as e:
+        raise UsageError(str(e)) from None
+    return act, cfg, ppo_jump.env_config_of(cfg)
+
+
+def _check_seconds(seconds: float) -> None:
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise UsageError(f"--seconds must be a finite number > 0, got {seconds}")
+
+
+@dataclass
+class JumpTestArgs:
+    """The paper's jump test of a checkpoint at the run's T_A, in the run's env, from the run's seed."""
+
+    checkpoint: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="CHECKPOINT")]
+    """checkpoint file written by ppo_jump.py"""
+    seconds: float = 30.0
+    """length of the test [s]"""
+    seeds: int = 0
+    """repeat the test from reset seeds 0 .. N-1 and print how many fell; 0: one test from the run's seed"""
+    gui: bool = False
+    """watch it in the PyBullet GUI"""
+    gif: Path | None = None
+    """save the test as a GIF here"""
+
+
+def run_jump_test_command(args: JumpTestArgs) -> int:
+    _check_seconds(args.seconds)
+    if args.seeds < 0 or (args.seeds and (args.gui or args.gif)):
+        raise UsageError(f"--seeds must be >= 0 and goes without --gui and --gif, got {args.seeds}")
+    act, cfg, env_config = _policy(args.checkpoint)
+    if args.seeds:
+        results = []
+        for seed in range(args.seeds):
+            results.append(jump_test(act, cfg["legs"], cfg["t_a"], args.seconds, env_config, seed=seed))
+            line = {"checkpoint": str(args.checkpoint), "torque_limit": cfg["t_a"], "seed": seed, **results[-1]}
+            print(json.dumps(line), flush=True)
+        fell = sum(r["fell"] for r in results)
+        jumps = [r["num_jumps"] for r in results]
+        heights = [r["max_jump_height"] for r in results]
+        print(f"{len(results) - fell} of {len(results)} tests without a fall; flights {min(jumps)}-{max(jumps)}; "
+              f"max jump height {min(heights):.3f}-{max(heights):.3f} m")  # fmt: skip
+        return 0
+    frames: list | None = [] if args.gif else None
+    mode = "human" if args.gui else ("rgb_array" if args.gif else None)
+    try:
+        result = jump_test(act, cfg["legs"], cfg["t_a"], args.seconds, env_config, seed=cfg["seed"],
+                           render_mode=mode, frames=frames)  # fmt: skip
+    except ValueError as e:  # e.g. --gui without a display
+        raise UsageError(str(e)) from None
+    print(json.dumps({"checkpoint": str(args.checkpoint), "torque_limit": cfg["t_a"], **result}))
+    if args.gif and frames:
+        save_gif(frames, 1.0 / env_config.get("control_hz", 50), args.gif)
+        print(f"wrote {args.gif} ({len(frames)} frames)")
+    return 0
+
+
+@dataclass
+class RobustnessArgs:
+    """The robustness report of a checkpoint, written into its run folder (robustness.md, .json)."""
+
+    checkpoint: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="CHECKPOINT")]
+    """checkpoint file written by ppo_jump.py"""
     seeds: int = 5
     """reset seeds 0 .. N-1 per condition"""
     seconds: float = 30.0
@@ -177,21 +483,96 @@ class Args:
     """processes to run the tests in"""
 
 
-def main(argv: list[str] | None = None) -> int:
-    import math
+def run_robustness_command(args: RobustnessArgs) -> int:
+    _check_seconds(args.seconds)
+    if args.seeds < 1 or args.jobs < 1:
+        raise UsageError(f"--seeds and --jobs must be >= 1, got {args.seeds} and {args.jobs}")
+    _policy(args.checkpoint)
+    write_report(args.checkpoint, args.seeds, args.seconds, args.jobs)
+    return 0
 
+
+@dataclass
+class FilmstripArgs:
+    """Render the highest jump of a checkpoint's jump test offscreen as a filmstrip (Fig. 5/7).
+
+    Runs the deterministic policy for one jump test at the run's T_A, in the run's env and from its
+    seed, as the logged jump tests do. Picks the flight with the highest apex and tiles FRAMES
+    evenly spaced frames from MARGIN s before take-off to MARGIN s after landing into one PNG;
+    optionally also writes that stretch as a real-time GIF.
+    """
+
+    checkpoint: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="CHECKPOINT")]
+    """checkpoint file written by ppo_jump.py"""
+    out: Path = Path("filmstrip.png")
+    """PNG to write"""
+    gif: Path | None = None
+    """also write the jump as an animated GIF here"""
+    frames: int = 8
+    """frames in the strip"""
+    columns: int | None = None
+    """frames per row; None: all in one row"""
+    seconds: float = 30.0
+    """length of the jump test [s]"""
+    margin: float = 0.2
+    """seconds shown before take-off and after landing"""
+    torque_limit: float | None = None
+    """torque limit of the test [N·m]; None: the run's T_A"""
+    seed: int | None = None
+    """seed of the environment reset; None: the run's seed, as in its logged jump tests"""
+
+
+def run_filmstrip_command(args: FilmstripArgs, make_env=RangerJumpEnv) -> int:
+    from PIL import Image
+
+    if args.frames < 1 or not (math.isfinite(args.seconds) and args.seconds > 0) or args.margin < 0:
+        raise UsageError("--frames must be >= 1, --seconds a finite number > 0 and --margin >= 0")
+    act, config, env_config = _policy(args.checkpoint)
+    torque_limit = args.torque_limit if args.torque_limit is not None else float(config["t_a"])
+    env = make_env(legs=int(config["legs"]), torque_limit=torque_limit, render_mode="rgb_array",
+                   **{**env_config, "max_episode_seconds": args.seconds})  # fmt: skip
+    seed = args.seed if args.seed is not None else int(config.get("seed") or 0)
+    try:
+        clip = record_jump(env, act, seconds=args.seconds, frames=args.frames, margin_s=args.margin, seed=seed,
+                           movie=args.gif is not None)  # fmt: skip
+    except RenderError as e:
+        raise UsageError(str(e)) from None
+    finally:
+        env.close()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(tile_frames(clip.strip, args.columns)).save(args.out)
+    print(f"wrote {args.out} ({len(clip.strip)} frames, apex {clip.apex:.3f} m, {torque_limit:g} N·m)")
+    if args.gif is not None:
+        args.gif.parent.mkdir(parents=True, exist_ok=True)
+        save_gif(clip.movie, clip.dt, args.gif)
+        print(f"wrote {args.gif}")
+    return 0
+
+
+COMMANDS = {
+    "jump-test": (JumpTestArgs, run_jump_test_command),
+    "robustness": (RobustnessArgs, run_robustness_command),
+    "filmstrip": (FilmstripArgs, run_filmstrip_command),
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] not in COMMANDS:
+        if argv[:1] in (["-h"], ["--help"]):
+            print(__doc__)
+            return 0
+        print(f"error: the first argument must be one of {', '.join(COMMANDS)} (see --help)", file=sys.stderr)
+        return 2
+    spec, run = COMMANDS[argv[0]]
+    args = tyro.cli(spec, args=argv[1:], prog=f"evaluate.py {argv[0]}")
     import ppo_jump
 
-    args = tyro.cli(Args, args=argv, description=__doc__)
     try:
-        if args.seeds < 1 or args.jobs < 1 or not (math.isfinite(args.seconds) and args.seconds > 0):
-            raise ppo_jump.UsageError("--seeds and --jobs must be >= 1 and --seconds a finite number > 0")
-        ppo_jump.load_checkpoint(args.checkpoint)
-        write_report(args.checkpoint, args.seeds, args.seconds, args.jobs)
-    except ppo_jump.UsageError as e:
+        return run(args)
+    except (UsageError, ppo_jump.UsageError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    return 0
 
 
 if __name__ == "__main__":

@@ -2,7 +2,6 @@
 
     python plot_results.py results/                    # every figure, into results/figures/
     python plot_results.py results/ --out paper_figs   # somewhere else
-    python plot_results.py filmstrip CHECKPOINT --out strip.png --gif jump.gif --frames 8
     python plot_results.py table results/              # a Markdown table of the runs, for README
 
 Input: `FOLDER` is one run folder, or a folder whose children (or grandchildren) are run folders.
@@ -27,21 +26,19 @@ The table subcommand prints one row per run: its command, seed, steps, training 
 last jump test (max jump height, foot clearance, flights, fall), the best jump test, and the
 paper's number for that experiment.
 
-The filmstrip subcommand replays a checkpoint for one jump test, finds the flight with the highest
-apex, and tiles frames from just before take-off to just after landing (paper Fig. 5 and 7).
+This script only reads logs and draws; replaying checkpoints (jump tests, filmstrips, GIFs) is
+evaluate.py's job.
 """
 
 from __future__ import annotations
 
 import csv
 import fnmatch
-import importlib
 import json
 import math
-import pickle
 import re
 import sys
-from collections.abc import Callable, Container, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal, NamedTuple
@@ -52,7 +49,6 @@ import tyro
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from PIL import Image, ImageDraw, ImageFont
 
 CONFIG_FILE, TRAIN_FILE, EVAL_FILE = "config.json", "train.csv", "eval.csv"
 FIGURE_FORMATS = ("png", "pdf")
@@ -735,258 +731,13 @@ def print_table(args: TableArgs) -> int:
     return 0
 
 
-# ---------------------------------------------------------------------------------------------
-# Filmstrip and GIF of one jump (paper Fig. 5 and 7)
-# ---------------------------------------------------------------------------------------------
-
-
-def find_flights(airborne: np.ndarray) -> list[tuple[int, int]]:
-    """(take-off, landing) index pairs, one per airborne stretch; landing is its first grounded
-    index."""
-    flags = np.concatenate([[0], np.asarray(airborne, dtype=int), [0]])
-    edges = np.diff(flags)
-    return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True))
-
-
-def highest_flight(heights: np.ndarray, airborne: np.ndarray) -> tuple[int, int] | None:
-    """The flight with the highest apex (the first one on a tie); None when there is no flight."""
-    flights = find_flights(airborne)
-    if not flights:
-        return None
-    return max(flights, key=lambda f: float(np.max(heights[f[0] : f[1]])))
-
-
-def jump_window(heights: np.ndarray, airborne: np.ndarray, margin: int) -> tuple[int, int, int]:
-    """(start, stop, take-off) of the highest jump: `margin` steps before take-off to `margin`
-    steps after landing. Without any flight, a window around the highest point instead."""
-    n = len(heights)
-    flight = highest_flight(heights, airborne)
-    if flight is None:
-        apex = int(np.argmax(heights))
-        half = max(margin, 1)
-        return max(0, apex - half), min(n, apex + half + 1), apex
-    takeoff, landing = flight
-    return max(0, takeoff - margin), min(n, landing + 1 + margin), takeoff
-
-
-def pick_frames(start: int, stop: int, count: int) -> np.ndarray:
-    """`count` indices evenly spaced over [start, stop), first and last included; no repeats."""
-    return np.unique(np.linspace(start, stop - 1, max(count, 1)).round().astype(int))
-
-
-def tile_frames(
-    frames: Sequence[np.ndarray], columns: int | None = None, pad: int = 4, background: int = 255
-) -> np.ndarray:
-    """Frames (each HxWx3 or HxWx4 uint8, all one size) tiled left to right, then top to bottom,
-    `pad` pixels apart: a one-row filmstrip by default, else `columns` per row."""
-    if not frames:
-        raise ValueError("no frames to tile")
-    height, width = frames[0].shape[:2]
-    if any(f.ndim != 3 or f.shape[:2] != (height, width) or f.shape[2] < 3 for f in frames):
-        raise ValueError("frames must all be HxWx3 (or HxWx4) images of one size")
-    cols = len(frames) if columns is None else max(1, min(columns, len(frames)))
-    rows = math.ceil(len(frames) / cols)
-    canvas = np.full(
-        (rows * height + (rows - 1) * pad, cols * width + (cols - 1) * pad, 3),
-        background,
-        dtype=np.uint8,
-    )
-    for i, frame in enumerate(frames):
-        top, left = (i // cols) * (height + pad), (i % cols) * (width + pad)
-        canvas[top : top + height, left : left + width] = frame[..., :3]
-    return canvas
-
-
-def label_frame(frame: np.ndarray, text: str) -> np.ndarray:
-    """A copy of `frame` with `text` in its top-left corner on a white box."""
-    image = Image.fromarray(np.ascontiguousarray(frame[..., :3], dtype=np.uint8))
-    draw = ImageDraw.Draw(image)
-    font = ImageFont.load_default(size=max(10, image.height // 16))
-    box = draw.textbbox((4, 2), text, font=font)
-    draw.rectangle((box[0] - 2, box[1] - 1, box[2] + 2, box[3] + 1), fill=(255, 255, 255))
-    draw.text((4, 2), text, fill=(0, 0, 0), font=font)
-    return np.asarray(image)
-
-
-@dataclass
-class JumpTrace:
-    """One jump test: per control step (the state after step k+1) and the frames rendered."""
-
-    heights: np.ndarray  # m
-    airborne: np.ndarray  # bool
-    frames: dict[int, np.ndarray]
-
-
-def run_jump_test(
-    env: Any,
-    act: Callable[[np.ndarray], np.ndarray],
-    steps: int,
-    seed: int,
-    render_at: Container[int] = (),
-) -> JumpTrace:
-    """Run the deterministic policy for up to `steps` control steps (until a fall or time-out),
-    rendering the state after the steps whose index is in `render_at`."""
-    obs, _ = env.reset(seed=seed)
-    heights, airborne, frames = [], [], {}
-    for k in range(steps):
-        obs, _, terminated, truncated, info = env.step(act(obs))
-        heights.append(float(info["jump_height"]))
-        airborne.append(bool(info["airborne"]))
-        if k in render_at:
-            frames[k] = np.asarray(env.render())
-        if terminated or truncated:
-            break
-    return JumpTrace(np.array(heights, dtype=float), np.array(airborne, dtype=bool), frames)
-
-
-@dataclass
-class JumpClip:
-    """The frames of one jump, ready to tile or animate."""
-
-    strip: list[np.ndarray]  # the evenly spaced frames, labelled
-    movie: list[np.ndarray]  # every frame of the window, labelled (empty unless asked for)
-    apex: float  # m, highest jump height in the window
-    dt: float  # s between movie frames
-
-
-def record_jump(
-    env: Any,
-    act: Callable[[np.ndarray], np.ndarray],
-    *,
-    seconds: float = 30.0,
-    frames: int = 8,
-    margin_s: float = 0.2,
-    seed: int = 0,
-    movie: bool = False,
-) -> JumpClip:
-    """Find the highest jump of a jump test, then replay the test to render it.
-
-    The first pass records heights only (rendering 30 s of frames would cost time and memory);
-    the second, from the same seed with the deterministic policy, renders just the window.
-    """
-    dt = float(env.control_dt)
-    steps = max(1, round(seconds / dt))
-    trace = run_jump_test(env, act, steps, seed)
-    if not trace.airborne.any():
-        note("note: the robot never leaves the ground; showing the highest point instead")
-    start, stop, takeoff = jump_window(trace.heights, trace.airborne, round(margin_s / dt))
-    chosen = pick_frames(start, stop, frames)
-    wanted = set(range(start, stop)) if movie else set(chosen.tolist())
-    replay = run_jump_test(env, act, stop, seed, render_at=wanted)
-    if len(replay.heights) < stop or not np.allclose(replay.heights, trace.heights[:stop], atol=1e-6):
-        note(
-            "warning: the replay differs from the first run (non-deterministic env?): "
-            "the frames may not show the highest jump"
-        )
-    missing = wanted - replay.frames.keys()
-    if missing:
-        raise InputError(f"the replay ended before step {min(missing)}; cannot render the jump")
-
-    def labelled(k: int) -> np.ndarray:
-        return label_frame(replay.frames[k], f"t={(k - takeoff) * dt:+.2f} s  h={trace.heights[k]:.2f} m")
-
-    return JumpClip(
-        strip=[labelled(k) for k in chosen],
-        movie=[labelled(k) for k in range(start, stop)] if movie else [],
-        apex=float(trace.heights[start:stop].max()),
-        dt=dt,
-    )
-
-
-def save_gif(frames: Sequence[np.ndarray], dt: float, path: Path, max_fps: float = 50.0) -> None:
-    """Real-time GIF, dropping frames to stay at or below `max_fps`: browsers slow down GIFs
-    with delays under 20 ms."""
-    stride = max(1, math.ceil(1.0 / (dt * max_fps) - 1e-6))
-    images = [Image.fromarray(f) for f in frames[::stride]]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 * dt * stride), loop=0)
-
-
-# What torch.load and a checkpoint without the expected keys raise on a bad file.
-CHECKPOINT_ERRORS = (OSError, EOFError, KeyError, RuntimeError, ValueError, pickle.UnpicklingError)
-
-
-@dataclass
-class FilmstripArgs:
-    """Render the highest jump of a checkpoint's jump test offscreen as a filmstrip (Fig. 5/7).
-
-    Runs the deterministic policy for one jump test at the run's T_A, in the run's environment
-    settings (config "env_kwargs") and from its seed, as ppo_jump.py's own jump test does. Picks the
-    flight with the highest apex and tiles FRAMES evenly spaced frames from MARGIN s before take-off
-    to MARGIN s after landing into one PNG; optionally also writes that stretch as a real-time GIF.
-    Needs ranger_env.py and ppo_jump.py beside this script.
-    """
-
-    checkpoint: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="CHECKPOINT")]
-    """checkpoint file written by ppo_jump.py"""
-    out: Path = Path("filmstrip.png")
-    """PNG to write"""
-    gif: Path | None = None
-    """also write the jump as an animated GIF here"""
-    frames: int = 8
-    """frames in the strip"""
-    columns: int | None = None
-    """frames per row; None: all in one row"""
-    seconds: float = 30.0
-    """length of the jump test, in seconds"""
-    margin: float = 0.2
-    """seconds shown before take-off and after landing"""
-    torque_limit: float | None = None
-    """torque limit of the test in N·m; None: the run's T_A"""
-    seed: int | None = None
-    """seed of the environment reset; None: the run's seed, as in its logged jump tests"""
-
-
-def make_filmstrip(args: FilmstripArgs) -> int:
-    if not args.checkpoint.is_file():
-        raise InputError(f"{args.checkpoint} is not a file")
-    if args.frames < 1 or args.seconds <= 0 or args.margin < 0:
-        raise InputError("--frames must be >= 1, --seconds > 0 and --margin >= 0")
-    try:  # imported here so that plotting CSV logs works without the simulator installed
-        ranger_env = importlib.import_module("ranger_env")
-        ppo_jump = importlib.import_module("ppo_jump")
-    except ImportError as error:
-        raise InputError(f"filmstrip needs ranger_env.py and ppo_jump.py ({error})") from None
-    try:
-        act, config = ppo_jump.load_policy(args.checkpoint)
-    except (*CHECKPOINT_ERRORS, getattr(ppo_jump, "UsageError", ValueError)) as error:
-        raise InputError(f"cannot load {args.checkpoint}: {type(error).__name__}: {error}") from None
-    torque_limit = args.torque_limit if args.torque_limit is not None else float(config["t_a"])
-    if "env_config" not in config:
-        note(f"{args.checkpoint} predates resolved env configs: replayed under today's env defaults")
-    env_kwargs = {**(config.get("env_config") or config.get("env_kwargs") or {}), "max_episode_seconds": args.seconds}
-    env = ranger_env.RangerJumpEnv(
-        legs=int(config["legs"]), torque_limit=torque_limit, render_mode="rgb_array", **env_kwargs
-    )
-    seed = args.seed if args.seed is not None else int(config.get("seed") or 0)
-    try:
-        clip = record_jump(
-            env,
-            act,
-            seconds=args.seconds,
-            frames=args.frames,
-            margin_s=args.margin,
-            seed=seed,
-            movie=args.gif is not None,
-        )
-    finally:
-        env.close()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(tile_frames(clip.strip, args.columns)).save(args.out)
-    print(f"wrote {args.out} ({len(clip.strip)} frames, apex {clip.apex:.3f} m, {torque_limit:g} Nm)")
-    if args.gif is not None:
-        args.gif.parent.mkdir(parents=True, exist_ok=True)
-        save_gif(clip.movie, clip.dt, args.gif)
-        print(f"wrote {args.gif}")
-    return 0
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
         if argv[:1] == ["table"]:
             return print_table(tyro.cli(TableArgs, args=argv[1:], prog="plot_results.py table"))
         if argv[:1] == ["filmstrip"]:
-            return make_filmstrip(tyro.cli(FilmstripArgs, args=argv[1:], prog="plot_results.py filmstrip"))
+            raise InputError("the filmstrip is in evaluate.py: python evaluate.py filmstrip CHECKPOINT --out strip.png")
         return plot_folder(tyro.cli(PlotArgs, args=argv, prog="plot_results.py"))
     except (InputError, OSError) as error:
         print(f"error: {error}", file=sys.stderr)

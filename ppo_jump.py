@@ -26,7 +26,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -35,7 +35,8 @@ import torch.nn as nn
 import tyro
 from torch.distributions.normal import Normal
 
-from ranger_env import ENV_ARGS, RangerJumpEnv, check_env_args, resolved_config
+from evaluate import jump_test
+from ranger_env import ENV_ARGS, REWARD_TERMS, RangerJumpEnv, check_env_args, resolved_config
 
 
 @dataclass
@@ -144,6 +145,18 @@ class Args:
 
 class UsageError(Exception):
     """A mistake of the user's: printed as one line, exit code 2."""
+
+
+def torque_limit_at(global_step: int, args: Args) -> tuple[int, float]:
+    """The "recovery from injury" curriculum (Sect. 4.3): (stage, T_max) for an env step.
+
+    Stage 1 trains with the enlarged limit T_E for the first `curriculum_steps` steps; from then on,
+    stage 2, the same policy runs on the real motors' T_A: its torque-limit outputs, shares of T_max
+    by eq. (8), now map onto (-T_A, T_A). Plain training is stage 1 at T_A throughout.
+    """
+    if args.curriculum and global_step >= args.curriculum_steps:
+        return 2, args.t_a
+    return 1, args.t_e if args.curriculum else args.t_a
 
 
 def check_args(args: Args) -> dict[str, Any]:
@@ -270,7 +283,7 @@ def env_config_of(config: dict[str, Any]) -> dict[str, Any]:
 class EpisodeStats:
     """Running sums of one env's episode, reported when it ends."""
 
-    TERMS = ("reward_height", "reward_angular", "reward_fall")
+    TERMS = REWARD_TERMS
 
     def __init__(self) -> None:
         self.clear()
@@ -289,6 +302,18 @@ class EpisodeStats:
         return {"return": self.ret, "length": self.length, **self.terms}
 
 
+class StepResult(NamedTuple):
+    """One step of a group of envs (auto-reset: obs is the new episode's first after an episode end)."""
+
+    obs: np.ndarray
+    reward: np.ndarray
+    terminated: np.ndarray  # a fall
+    truncated: np.ndarray  # the time limit
+    final_obs: np.ndarray  # the last observation of an episode that ended this step (else zeros)
+    jump_height: np.ndarray
+    episodes: list[dict[str, float]]  # summaries of the episodes that ended
+
+
 class EnvGroup:
     """Several envs stepped one after another, with auto-reset; runs in a worker or in-process."""
 
@@ -302,7 +327,7 @@ class EnvGroup:
             s.clear()
         return np.stack([env.reset(seed=seed)[0] for env, seed in zip(self.envs, self.seeds)])
 
-    def step(self, actions: np.ndarray) -> tuple:
+    def step(self, actions: np.ndarray) -> StepResult:
         k = len(self.envs)
         obs = np.empty((k, self.envs[0].observation_space.shape[0]), np.float32)
         final_obs = np.zeros_like(obs)
@@ -319,7 +344,7 @@ class EnvGroup:
                 self.stats[i].clear()
                 o, _ = env.reset()
             obs[i] = o
-        return obs, rew, term, trunc, final_obs, height, episodes
+        return StepResult(obs, rew, term, trunc, final_obs, height, episodes)
 
     def set_torque_limit(self, t: float) -> list[float]:
         for env in self.envs:
@@ -386,11 +411,11 @@ class VecEnv:
     def reset(self) -> np.ndarray:
         return np.concatenate(self._call("reset", [()] * (len(self.conns) + 1)))
 
-    def step(self, actions: np.ndarray):
+    def step(self, actions: np.ndarray) -> StepResult:
         out = self._call("step", [(part,) for part in np.split(actions, self.splits)])
         arrays = [np.concatenate([o[k] for o in out]) for k in range(6)]
-        episodes = [e for o in out for e in o[6]]
-        return (*arrays, episodes)
+        episodes = [e for o in out for e in o.episodes]
+        return StepResult(*arrays, episodes)
 
     def set_torque_limit(self, t: float) -> list[float]:
         """Every env's limit becomes t; returns the limits the envs report back."""
@@ -523,49 +548,10 @@ def policy_of(agent: Agent):
     return act
 
 
-# ============================================================================ the jump test (Sect. 5)
-MIN_FLIGHT_SECONDS = 0.06  # a flight shorter than this (3 control steps) is contact chatter, not a jump
-
-
-def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, Any], seed: int = 0,
-              render_mode: str | None = None, frames: list | None = None,
-              make_env=RangerJumpEnv) -> dict[str, float]:  # fmt: skip
-    """Roll out the mean action for `seconds` at T_A; the paper's figure is max_jump_height.
-
-    A jump is a flight (no body touches the ground at any physics substep) of at least
-    MIN_FLIGHT_SECONDS that ends in a landing, not in a fall; one still in the air at the end is
-    not counted. `frames` (a list) collects rendered images when given.
-    """
-    env = make_env(legs=legs, torque_limit=t_a, render_mode=render_mode,
-                   **{**env_kwargs, "max_episode_seconds": seconds})  # fmt: skip
-    env.watch_substep_contacts = True  # flights see every physics substep, not only the 50 Hz samples
-    obs, info = env.reset(seed=seed)
-    max_h, max_clear, airtime, flights, flight, fell = 0.0, info["foot_clearance"], 0.0, 0, 0.0, False
-    for _ in range(env.max_steps):
-        obs, _, terminated, truncated, info = env.step(act(obs))
-        if frames is not None:
-            frames.append(env.render())
-        max_h, max_clear = max(max_h, info["jump_height"]), max(max_clear, info["foot_clearance"])
-        if info.get("airborne_all_step", info["airborne"]):
-            airtime += env.control_dt
-            flight += env.control_dt
-        else:
-            flights += flight >= MIN_FLIGHT_SECONDS
-            flight = 0.0
-        if terminated:  # a fall: the flight it ends (if any) is no jump
-            fell = True
-            break
-        if truncated:  # a flight still in the air at the end has not landed: it is not counted
-            break
-    env.close()
-    return {"max_jump_height": max_h, "max_foot_clearance": max_clear, "airtime": airtime,
-            "num_jumps": int(flights), "fell": int(fell)}  # fmt: skip
-
-
 # ============================================================================ logging
 TRAIN_COLUMNS = [
     "global_step", "iteration", "stage", "torque_limit", "wall_time", "sps", "episodic_return", "episodic_length",
-    "jump_height_mean", "jump_height_max", "reward_height", "reward_angular", "reward_fall", "learning_rate",
+    "jump_height_mean", "jump_height_max", *REWARD_TERMS, "learning_rate",
     "value_loss", "policy_loss", "entropy", "approx_kl", "clip_frac", "explained_variance", "rollout_sps",
     "update_seconds",
 ]  # fmt: skip
@@ -675,6 +661,64 @@ class StopFlag:
         print("\nstopping: finishing this iteration, then writing a checkpoint (Ctrl-C again to abort)", flush=True)
 
 
+def checkpoint_state(agent: Agent, optimizer, ret_rms: RunningMeanStd, global_step: int, iteration: int,
+                     stage: int, config: dict[str, Any]) -> dict[str, Any]:  # fmt: skip
+    """Everything a resumed run needs, and the config a replay needs."""
+    return {
+        "agent": agent.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "ret_rms": ret_rms.state_dict(),
+        "global_step": global_step,
+        "iteration": iteration,
+        "stage": stage,
+        "config": config,
+        "torch_rng": torch.get_rng_state(),
+    }
+
+
+def save_and_test(state: dict[str, Any], ckpt_dir: Path, agent: Agent, args: Args, env_config: dict[str, Any],
+                  eval_log: CsvLog, writer, make_env) -> None:  # fmt: skip
+    """Write the checkpoint, then give it the paper's jump test at T_A (one eval.csv row)."""
+    name = f"ckpt_{state['global_step']:09d}.pt"
+    save_checkpoint(ckpt_dir / name, state)
+    agent.eval()
+    result = jump_test(policy_of(agent), args.legs, args.t_a, args.eval_seconds, env_config, seed=args.seed,
+                       make_env=make_env)  # fmt: skip
+    agent.train()
+    row = {"global_step": state["global_step"], "stage": state["stage"], "torque_limit": args.t_a, **result}
+    eval_log.write({**row, "checkpoint": name})
+    if writer:
+        for k, v in result.items():
+            writer.add_scalar(f"eval/{k}", v, state["global_step"])
+    fell = "fell" if result["fell"] else "did not fall"
+    print(f"checkpoint {name}: jump test at {args.t_a:g} N·m: max jump height {result['max_jump_height']:.3f} m, "
+          f"{result['num_jumps']} jumps, {fell}", flush=True)  # fmt: skip
+
+
+def repair_logs(found: list[Path], global_step: int, args: Args, env_config: dict[str, Any], train_log: CsvLog,
+                eval_log: CsvLog, make_env) -> None:  # fmt: skip
+    """On resume: say which train.csv rows the checkpoint covers but the file lost, and run the jump
+    tests a kill interrupted (their checkpoints exist, their eval.csv rows do not)."""
+    steps_logged = {int(float(r["global_step"])) for r in train_log.read_rows()}
+    lost = [k for k in range(args.batch_size, global_step + 1, args.batch_size) if k not in steps_logged]
+    if lost:  # e.g. an OS crash after the checkpoint was synced but before the CSV reached the disk
+        print(f"warning: train.csv lacks {len(lost)} row(s) that the checkpoint covers (first at step "
+              f"{lost[0]:,}); they cannot be recovered and stay a gap in the log", flush=True)  # fmt: skip
+    tested = {r["checkpoint"] for r in eval_log.read_rows()}
+    missing = []
+    for path in found:
+        if path.name in tested:
+            continue
+        ckpt = load_checkpoint(path)
+        result = jump_test(policy_of(agent_from_checkpoint(ckpt)), args.legs, args.t_a, args.eval_seconds,
+                           env_config, seed=args.seed, make_env=make_env)  # fmt: skip
+        row = {"global_step": ckpt["global_step"], "stage": ckpt["stage"], "torque_limit": args.t_a, **result}
+        missing.append({**row, "checkpoint": path.name})
+        print(f"jump test of {path.name}, missing from eval.csv: done", flush=True)
+    if missing:
+        eval_log.add_sorted(missing)
+
+
 def train(args: Args, make_env=RangerJumpEnv) -> Path:
     """Run PPO; `make_env` (RangerJumpEnv's signature) lets the tests train on a task whose answer is known."""
     check_args(args)
@@ -713,16 +757,14 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
     torch.manual_seed(args.seed)  # the only random numbers of the trainer: sampling and minibatches
     torch.use_deterministic_algorithms(True)
 
-    t_e = args.t_e if args.curriculum else args.t_a
-    stage = 1
-    global_step, first_iteration = 0, 1
+    global_step = 0
+    first_iteration = 1
+    stage, limit = torque_limit_at(0, args)
     if start_ckpt is not None:
-        global_step, first_iteration, stage = (
-            start_ckpt["global_step"],
-            start_ckpt["iteration"] + 1,
-            start_ckpt["stage"],
-        )
-    limit = t_e if stage == 1 else args.t_a
+        global_step = start_ckpt["global_step"]
+        first_iteration = start_ckpt["iteration"] + 1
+        stage = start_ckpt["stage"]  # the switch happens when the next step is taken
+        limit = torque_limit_at(0, args)[1] if stage == 1 else args.t_a
     # A resumed run reseeds its envs (their mid-episode states are not in the checkpoint), with seeds
     # drawn from (seed, iteration) so that they do not repeat another run's.
     env_seed = args.seed * 1000
@@ -761,42 +803,8 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
 
         writer = SummaryWriter(str(run_dir), purge_step=global_step if start_ckpt is not None else None)
 
-    def checkpoint_and_test(iteration: int) -> None:
-        name = f"ckpt_{global_step:09d}.pt"
-        state = {"agent": agent.state_dict(), "optimizer": optimizer.state_dict(), "ret_rms": ret_rms.state_dict(),
-                 "global_step": global_step, "iteration": iteration, "stage": stage, "config": config,
-                 "torch_rng": torch.get_rng_state()}  # fmt: skip
-        save_checkpoint(ckpt_dir / name, state)
-        agent.eval()
-        result = jump_test(policy_of(agent), args.legs, args.t_a, args.eval_seconds, env_config, seed=args.seed,
-                           make_env=make_env)  # fmt: skip
-        agent.train()
-        eval_log.write({"global_step": global_step, "stage": stage, "torque_limit": args.t_a, **result,
-                        "checkpoint": name})  # fmt: skip
-        if writer:
-            for k, v in result.items():
-                writer.add_scalar(f"eval/{k}", v, global_step)
-        print(f"checkpoint {name}: jump test at {args.t_a:g} N·m: max jump height {result['max_jump_height']:.3f} m, "
-              f"{result['num_jumps']} jumps, {'fell' if result['fell'] else 'did not fall'}", flush=True)  # fmt: skip
-
     if start_ckpt is not None:
-        steps_logged = {int(float(r["global_step"])) for r in train_log.read_rows()}
-        lost = [k for k in range(args.batch_size, global_step + 1, args.batch_size) if k not in steps_logged]
-        if lost:  # e.g. an OS crash after the checkpoint was synced but before the CSV reached the disk
-            print(f"warning: train.csv lacks {len(lost)} row(s) that the checkpoint covers (first at step "
-                  f"{lost[0]:,}); they cannot be recovered and stay a gap in the log", flush=True)  # fmt: skip
-        tested = {r["checkpoint"] for r in eval_log.read_rows()}
-        missing = []
-        for path in found:  # checkpoints whose jump test a kill interrupted
-            if path.name not in tested:
-                ckpt = load_checkpoint(path)
-                result = jump_test(policy_of(agent_from_checkpoint(ckpt)), args.legs, args.t_a, args.eval_seconds,
-                                   env_config, seed=args.seed, make_env=make_env)  # fmt: skip
-                missing.append({"global_step": ckpt["global_step"], "stage": ckpt["stage"], "torque_limit": args.t_a,
-                                **result, "checkpoint": path.name})  # fmt: skip
-                print(f"jump test of {path.name}, missing from eval.csv: done", flush=True)
-        if missing:
-            eval_log.add_sorted(missing)
+        repair_logs(found, global_step, args, env_config, train_log, eval_log, make_env)
 
     # storage for one rollout
     obs_buf = torch.zeros((args.num_steps, args.num_envs, obs_dim))
@@ -807,11 +815,16 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
     dones = torch.zeros((args.num_steps, args.num_envs))
     values = torch.zeros((args.num_steps, args.num_envs))
 
-    what = (f"curriculum {t_e:g} -> {args.t_a:g} N·m at {args.curriculum_steps:,} steps" if args.curriculum
-            else f"plain training at {args.t_a:g} N·m")  # fmt: skip
-    print(f"run {run_dir}: {args.legs} leg(s), {what}, {args.total_timesteps:,} steps, "
-          f"{args.num_envs} envs in {args.num_workers + 1} process(es)"
-          + (f", resumed at step {global_step:,}" if start_ckpt else ""), flush=True)  # fmt: skip
+    if args.curriculum:
+        what = f"curriculum {args.t_e:g} -> {args.t_a:g} N·m at {args.curriculum_steps:,} steps"
+    else:
+        what = f"plain training at {args.t_a:g} N·m"
+    resumed = f", resumed at step {global_step:,}" if start_ckpt else ""
+    print(
+        f"run {run_dir}: {args.legs} leg(s), {what}, {args.total_timesteps:,} steps, "
+        f"{args.num_envs} envs in {args.num_workers + 1} process(es){resumed}",
+        flush=True,
+    )
     stop = StopFlag()
     next_obs_raw = torch.as_tensor(envs.reset())
     next_done = torch.zeros(args.num_envs)
@@ -819,8 +832,10 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
     # episodes (its envs are reseeded), so their returns start at 0 as well
     disc_return = np.zeros(args.num_envs)
     if start_ckpt is None:
-        checkpoint_and_test(0)
-    start_time, start_step = time.time(), global_step
+        state = checkpoint_state(agent, optimizer, ret_rms, global_step, 0, stage, config)
+        save_and_test(state, ckpt_dir, agent, args, env_config, eval_log, writer, make_env)
+    start_time = time.time()
+    start_step = global_step
     next_save = (global_step // args.save_every + 1) * args.save_every
     tty = sys.stdout.isatty()
 
@@ -831,21 +846,24 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
             episodes, heights = [], []
             rollout_start = time.time()
             for step in range(args.num_steps):
-                # eq. (8) curriculum: from this step on every env runs at T_A
-                if stage == 1 and args.curriculum and global_step >= args.curriculum_steps:
-                    stage, limit = 2, args.t_a
+                new_stage, new_limit = torque_limit_at(global_step, args)
+                if new_stage != stage:  # the curriculum switch: from this step on every env runs at T_A
+                    print(("\n" if tty else "") + f"stage {new_stage} from step {global_step:,}: torque limit "
+                          f"{limit:g} -> {new_limit:g} N·m", flush=True)  # fmt: skip
+                    stage, limit = new_stage, new_limit
                     if set(envs.set_torque_limit(limit)) != {limit}:
                         raise RuntimeError("an env did not take the new torque limit")
-                    print(("\n" if tty else "") + f"stage 2 from step {global_step:,}: torque limit {t_e:g} -> "
-                          f"{limit:g} N·m", flush=True)  # fmt: skip
                 global_step += args.num_envs
                 raw_obs_buf[step] = next_obs_raw
                 obs_buf[step] = agent.normalize(next_obs_raw)
                 dones[step] = next_done
                 with torch.no_grad():
                     action, logprob, _, value = agent.get_action_and_value(obs_buf[step])
-                values[step], actions[step], logprobs[step] = value.flatten(), action, logprob
-                o, r, term, trunc, final_o, height, eps = envs.step(action.numpy())
+                values[step] = value.flatten()
+                actions[step] = action
+                logprobs[step] = logprob
+                result = envs.step(action.numpy())
+                r, term, trunc = result.reward, result.terminated, result.truncated
                 if args.norm_reward:
                     disc_return = disc_return * args.gamma + r
                     ret_rms.update(torch.as_tensor(disc_return))
@@ -854,12 +872,13 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
                 # time-limit truncation is not a terminal state: bootstrap with the final observation's value
                 if trunc.any():
                     with torch.no_grad():
-                        v_final = agent.get_value(agent.normalize(torch.as_tensor(final_o[trunc]))).flatten()
+                        v_final = agent.get_value(agent.normalize(torch.as_tensor(result.final_obs[trunc]))).flatten()
                     r[trunc] += args.gamma * v_final.numpy()
                 rewards[step] = torch.as_tensor(r, dtype=torch.float32)
-                next_obs_raw, next_done = torch.as_tensor(o), torch.as_tensor(term | trunc, dtype=torch.float32)
-                episodes += eps
-                heights.append(height)
+                next_obs_raw = torch.as_tensor(result.obs)
+                next_done = torch.as_tensor(term | trunc, dtype=torch.float32)
+                episodes += result.episodes
+                heights.append(result.jump_height)
 
             update_start = time.time()
             torch.set_num_threads(args.update_threads)  # the workers are idle until the next rollout
@@ -954,7 +973,8 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
             if global_step >= next_save or final or stop.raised:
                 if tty:
                     print()
-                checkpoint_and_test(iteration)
+                state = checkpoint_state(agent, optimizer, ret_rms, global_step, iteration, stage, config)
+                save_and_test(state, ckpt_dir, agent, args, env_config, eval_log, writer, make_env)
                 next_save = (global_step // args.save_every + 1) * args.save_every
             if stop.raised:
                 print(f"stopped at step {global_step:,}; continue with the same flags and --resume", flush=True)
@@ -970,47 +990,24 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
 
 
 def jump_test_cli(args: Args) -> None:
+    """--jump-test CKPT [--gui | --gif PATH | --test-seeds N | --robustness]: evaluate.py's tests of a checkpoint."""
+    import evaluate
+
     if not (math.isfinite(args.eval_seconds) and args.eval_seconds > 0):
         raise UsageError(f"--eval-seconds must be a finite number > 0, got {args.eval_seconds}")
-    if args.test_seeds < 0 or (args.test_seeds and (args.gui or args.gif)):
-        raise UsageError(f"--test-seeds must be >= 0 and goes without --gui and --gif, got {args.test_seeds}")
     if args.robustness:
-        import evaluate
-
         if args.gui or args.gif or args.test_seeds:
             raise UsageError("--robustness goes without --gui, --gif and --test-seeds (it tests reset seeds 0-4)")
-        load_checkpoint(args.jump_test)
-        evaluate.write_report(args.jump_test, seconds=args.eval_seconds)
+        evaluate.run_robustness_command(evaluate.RobustnessArgs(Path(args.jump_test), seconds=args.eval_seconds))
         return
-    act, cfg = load_policy(args.jump_test)
-    env_kwargs = env_config_of(cfg)
-    if args.test_seeds:
-        results = []
-        for seed in range(args.test_seeds):
-            results.append(jump_test(act, cfg["legs"], cfg["t_a"], args.eval_seconds, env_kwargs, seed=seed))
-            print(json.dumps({"checkpoint": str(args.jump_test), "torque_limit": cfg["t_a"], "seed": seed,
-                              **results[-1]}), flush=True)  # fmt: skip
-        fell = sum(r["fell"] for r in results)
-        jumps = [r["num_jumps"] for r in results]
-        print(f"{len(results) - fell} of {len(results)} tests without a fall; flights {min(jumps)}-{max(jumps)}; "
-              f"max jump height {min(r['max_jump_height'] for r in results):.3f}-"
-              f"{max(r['max_jump_height'] for r in results):.3f} m")  # fmt: skip
-        return
-    frames: list | None = [] if args.gif else None
-    mode = "human" if args.gui else ("rgb_array" if args.gif else None)
+    if args.test_seeds < 0 or (args.test_seeds and (args.gui or args.gif)):
+        raise UsageError(f"--test-seeds must be >= 0 and goes without --gui and --gif, got {args.test_seeds}")
+    test = evaluate.JumpTestArgs(Path(args.jump_test), args.eval_seconds, args.test_seeds, args.gui,
+                                 Path(args.gif) if args.gif else None)  # fmt: skip
     try:
-        result = jump_test(act, cfg["legs"], cfg["t_a"], args.eval_seconds, env_kwargs, seed=cfg["seed"],
-                           render_mode=mode, frames=frames)  # fmt: skip
-    except ValueError as e:  # e.g. --gui without a display
+        evaluate.run_jump_test_command(test)
+    except evaluate.UsageError as e:
         raise UsageError(str(e)) from None
-    print(json.dumps({"checkpoint": str(args.jump_test), "torque_limit": cfg["t_a"], **result}))
-    if args.gif and frames:
-        import imageio.v2 as imageio
-
-        step = max(1, len(frames) // 300)  # at most 300 frames
-        frame_seconds = step / env_kwargs.get("control_hz", 50)
-        imageio.mimsave(args.gif, frames[::step], duration=frame_seconds, loop=0)
-        print(f"wrote {args.gif} ({len(frames[::step])} frames)")
 
 
 def main(argv: list[str] | None = None) -> int:

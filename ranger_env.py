@@ -6,6 +6,7 @@ and `RangerJump2Leg-v0` (3-D, 8 joints). The class docstring is the spec.
 
 from __future__ import annotations
 
+import importlib.util
 import inspect
 import math
 import os
@@ -51,7 +52,23 @@ LEG_LINKS = {1: LINKS_1, 2: [f"{s}_{n}" for s in SIDES for n in LINKS_1]}
 JOINTS = {1: JOINTS_1, 2: [f"{s}_{n}" for s in SIDES for n in ("haa", *JOINTS_1)]}
 PLANAR_JOINTS = ["planar_x", "planar_z", "planar_pitch"]
 STANDING_POSE_DEG = (10.0, -20.0, 10.0)  # HFE, KFE, APD [deg]: slightly bent knees
-FOOT_BOX = {"size": (0.20, 0.08, 0.03), "centre": (0.05, 0.0, -0.015)}  # foot frame, from build_urdf.py
+REWARD_TERMS = ("reward_height", "reward_angular", "reward_fall")  # eqs. (4), (5), (6); info keys
+
+
+def _load_build_urdf():
+    """urdf/build_urdf.py, the one table of the robot's dimensions."""
+    if "build_urdf" in sys.modules:
+        return sys.modules["build_urdf"]
+    spec = importlib.util.spec_from_file_location("build_urdf", URDF_DIR / "build_urdf.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["build_urdf"] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+_URDF = _load_build_urdf()
+# the foot's collision box in the foot frame, for the foot clearance
+FOOT_BOX = {"size": (_URDF.FOOT.sx, _URDF.FOOT.sy, _URDF.FOOT.sz), "centre": (_URDF.ANKLE_X, 0.0, -_URDF.FOOT.sz / 2)}
 
 
 def obs_layout(legs: int) -> dict[str, slice]:
@@ -469,16 +486,7 @@ class RangerJumpEnv(gym.Env):
         return obs, info
 
     def step(self, action):
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != self.action_space.shape:
-            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action must be finite (no NaN or inf), got {action!r}")
-        a = np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip costs 3x more per call
-        n = len(self._joints)
-        # eq. (7): p_target onto the joint ranges, T_lim onto a share of T_max.
-        target = (self.joint_lower + (a[:n] + 1.0) * 0.5 * (self.joint_upper - self.joint_lower)).tolist()
-        bound = ((a[n:] + 1.0) * 0.5 * self.torque_limit * self.motor_strength).tolist()
+        target, bound = self._map_action(action)
         self._touched = False
         self._torques = self._pd_substeps(target, bound)
         self._steps += 1
@@ -486,12 +494,26 @@ class RangerJumpEnv(gym.Env):
         obs, info = self._observe()
         if self.watch_substep_contacts:
             info["airborne_all_step"] = info["airborne"] and not self._touched
-        reward, terms, fell = self._reward(info)
+        fell = self._is_fall(info)
+        reward, terms = self._reward(info, fell)
         info.update(terms)
         truncated = self._steps >= self.max_steps and not fell
         if self.render_mode == "human":
             self.render()
         return obs, reward, fell, truncated, info
+
+    def _map_action(self, action) -> tuple[list[float], list[float]]:
+        """eq. (7): p_target onto the joint ranges, T_lim from [-1, 1] onto a share in [0, 1] of T_max."""
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != self.action_space.shape:
+            raise ValueError(f"action must have shape {self.action_space.shape}, got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite (no NaN or inf), got {action!r}")
+        a = np.minimum(np.maximum(a, -1.0), 1.0)  # np.clip costs 3x more per call
+        n = len(self._joints)
+        target = (self.joint_lower + (a[:n] + 1.0) * 0.5 * (self.joint_upper - self.joint_lower)).tolist()
+        bound = ((a[n:] + 1.0) * 0.5 * self.torque_limit * self.motor_strength).tolist()
+        return target, bound
 
     def _pd_substeps(self, target: list[float], bound: list[float]) -> list[float]:
         """eq. (8): PD torque clipped to +-T_lim_i * T_max, recomputed every physics substep."""
@@ -544,6 +566,7 @@ class RangerJumpEnv(gym.Env):
         return lowest
 
     def _observe(self) -> tuple[np.ndarray, dict[str, Any]]:
+        """eq. (2): o = [h, d, theta_d, G, p, p_dot, Theta, Theta_dot, a] (layout: `obs_layout`), and the info."""
         c = self._c
         states = self._link_states(self._robot, self._state_links, computeLinkVelocity=1, computeForwardKinematics=1)
         states = list(states)
@@ -596,16 +619,19 @@ class RangerJumpEnv(gym.Env):
         return [t / self.torque_limit for t in self._torques]
 
     # ------------------------------------------------------------------ reward
-    def _reward(self, info: dict[str, Any]) -> tuple[float, dict[str, float], bool]:
-        h = info["jump_height"]
-        v, w = info["pelvis_velocity"], info["pelvis_angular_velocity"]
-        fell = h < self.h_min or info["knee_height"] < self.h_kmin
+    def _is_fall(self, info: dict[str, Any]) -> bool:
+        """eq. (6): a fall (termination) when h < H_min or a knee is lower than H_kmin."""
+        return info["jump_height"] < self.h_min or info["knee_height"] < self.h_kmin
+
+    def _reward(self, info: dict[str, Any], fell: bool) -> tuple[float, dict[str, float]]:
+        """eq. (3): r = r_height + r_angular + r_fall; the terms, named as in REWARD_TERMS, go into info."""
+        v = info["pelvis_velocity"]
         terms = {
-            "reward_height": self._reward_height(h, v[0], v[1]),
-            "reward_angular": self._reward_angular(w),
-            "reward_fall": -self.p_fall if fell else 0.0,  # eq. (6)
+            "reward_height": self._reward_height(info["jump_height"], v[0], v[1]),
+            "reward_angular": self._reward_angular(info["pelvis_angular_velocity"]),
+            "reward_fall": self._reward_fall(fell),
         }
-        return sum(terms.values()), terms, fell
+        return sum(terms.values()), terms
 
     def _reward_height(self, h: float, vx: float, vy: float) -> float:
         """eqs. (4), (9): cubic reward above H_stimulus, cubic penalty below H_penalty."""
@@ -620,6 +646,10 @@ class RangerJumpEnv(gym.Env):
     def _reward_angular(self, w) -> float:
         """eq. (5): penalise pelvis rotation about every axis."""
         return -self.k_a * (abs(w[0]) + abs(w[1]) + abs(w[2]))
+
+    def _reward_fall(self, fell: bool) -> float:
+        """eq. (6): the fall penalty P_fall."""
+        return -self.p_fall if fell else 0.0
 
     # ------------------------------------------------------------------ render
     def render(self):
@@ -678,32 +708,6 @@ def quick_jump(env: RangerJumpEnv, t: float) -> np.ndarray:
 
 
 SCRIPTED_JUMPS = {"crouch": scripted_jump, "quick": quick_jump}
-
-
-def open_loop_jump(legs: int, torque_limit: float, jump: str = "crouch", **env_kwargs) -> dict[str, float]:
-    """Run a scripted jump (`SCRIPTED_JUMPS`) until its first flight lands, a fall, or 1.6 s.
-
-    Returns the highest jump_height and foot_clearance [m] of that flight. After the first
-    landing these open-loop jumps often tumble, and a tumble is chaotic: it says nothing about
-    the accuracy of the physics, while the first flight's apex does (it is set by the push-off).
-    """
-    policy = SCRIPTED_JUMPS[jump]
-    env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_kwargs)
-    env.reset(seed=0)
-    best = {"jump_height": -math.inf, "foot_clearance": -math.inf}
-    airborne_steps = 0
-    for k in range(int(1.6 / env.control_dt)):
-        _, _, term, _, info = env.step(policy(env, k * env.control_dt))
-        for key in best:
-            best[key] = max(best[key], info[key])
-        if term:
-            break
-        if info["airborne"]:
-            airborne_steps += 1
-        elif airborne_steps * env.control_dt >= 0.06:  # landed after a real flight
-            break
-    env.close()
-    return best
 
 
 for _legs, _id in ((1, "RangerJump1Leg-v0"), (2, "RangerJump2Leg-v0")):

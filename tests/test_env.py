@@ -18,7 +18,8 @@ sys.path.insert(0, str(ROOT / "urdf"))
 
 import build_urdf  # noqa: E402
 
-from ranger_env import SCRIPTED_JUMPS, RangerJumpEnv, obs_layout, open_loop_jump, scripted_jump  # noqa: E402
+from evaluate import open_loop_jump  # noqa: E402
+from ranger_env import SCRIPTED_JUMPS, RangerJumpEnv, obs_layout, scripted_jump  # noqa: E402
 
 TABLE1_MASS = {"pelvis": 2.0, "hip": 1.0, "thigh": 6.4, "shank": 1.3, "foot": 0.3}
 TABLE1_RANGE_DEG = {"hfe": (-50, 50), "kfe": (-110, 10), "apd": (-50, 50), "left_haa": (-20, 0), "right_haa": (0, 20)}

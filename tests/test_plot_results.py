@@ -1,5 +1,5 @@
 """Tests of plot_results.py on small logs written here: reading, seed aggregation, figures,
-CLI errors, and the filmstrip helpers with a fake environment and policy."""
+and CLI errors."""
 
 from __future__ import annotations
 
@@ -10,7 +10,6 @@ import io
 import json
 import subprocess
 import sys
-import types
 from pathlib import Path
 
 import numpy as np
@@ -262,16 +261,16 @@ def test_nothing_to_plot_exits_2(tmp_path: Path, case: str) -> None:
     assert len(lines) == (2 if case == "corrupt" else 1)  # the skipped run, then the error
 
 
-def test_help_names_the_filmstrip_subcommand() -> None:
+def test_help_says_that_replays_are_evaluate_pys_job() -> None:
     result = run_cli("--help")
     assert result.returncode == 0
-    assert "filmstrip" in result.stdout
+    assert "evaluate.py" in result.stdout
 
 
-def test_filmstrip_with_missing_checkpoint_exits_2(tmp_path: Path) -> None:
+def test_filmstrip_points_to_evaluate_py(tmp_path: Path) -> None:
     code, _, err = run_main(["filmstrip", str(tmp_path / "nope.pt")])
     assert code == 2
-    assert err.startswith("error: ") and err.count("\n") == 1
+    assert err.startswith("error: ") and "evaluate.py filmstrip" in err and err.count("\n") == 1
 
 
 # ---------------------------------------------------------------------------------------------
@@ -355,107 +354,8 @@ def test_moving_average_skips_nan() -> None:
 
 
 # ---------------------------------------------------------------------------------------------
-# Filmstrip helpers, with a fake environment and policy
+# Runs and experiments
 # ---------------------------------------------------------------------------------------------
-
-H, W = 24, 32
-
-
-def two_jumps(n: int = 100) -> np.ndarray:
-    """Jump height per step: a low hop at steps 20-29, a high jump at steps 50-64."""
-    heights = np.zeros(n)
-    heights[20:30] = 0.1 * np.sin(np.linspace(0.1, np.pi - 0.1, 10))
-    heights[50:65] = 0.3 * np.sin(np.linspace(0.1, np.pi - 0.1, 15))
-    return heights
-
-
-class FakeEnv:
-    """The RangerJumpEnv interface plot_results uses; frame k is filled with the value k."""
-
-    control_dt = 0.02
-
-    def __init__(self, heights: np.ndarray) -> None:
-        self.heights, self.k = heights, 0
-
-    def reset(self, *, seed: int | None = None) -> tuple[np.ndarray, dict[str, float]]:
-        self.k = 0
-        return np.zeros(3), {}
-
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, object]]:
-        h = float(self.heights[self.k])
-        self.k += 1
-        info = {"jump_height": h, "foot_clearance": h, "airborne": h > 0}
-        return np.zeros(3), 0.0, False, self.k >= len(self.heights), info
-
-    def render(self) -> np.ndarray:
-        return np.full((H, W, 3), self.k - 1, dtype=np.uint8)
-
-    def close(self) -> None:
-        pass
-
-
-def fake_policy(obs: np.ndarray) -> np.ndarray:
-    return np.zeros(6)
-
-
-def test_tile_frames_size() -> None:
-    frames = [np.full((H, W, 3), i, dtype=np.uint8) for i in range(5)]
-    strip = pr.tile_frames(frames, pad=4)
-    assert strip.shape == (H, 5 * W + 4 * 4, 3) and strip.dtype == np.uint8
-    assert strip[0, 2 * (W + 4)].tolist() == [2, 2, 2]
-    grid = pr.tile_frames(frames, columns=3, pad=2)
-    assert grid.shape == (2 * H + 2, 3 * W + 2 * 2, 3)
-    assert grid[H + 2, W + 2].tolist() == [4, 4, 4] and grid[-1, -1].tolist() == [255] * 3
-    with pytest.raises(ValueError, match="one size"):
-        pr.tile_frames([frames[0], np.zeros((H, W + 1, 3), dtype=np.uint8)])
-
-
-def test_highest_flight_is_chosen() -> None:
-    heights = two_jumps()
-    assert pr.find_flights(heights > 0) == [(20, 30), (50, 65)]
-    assert pr.highest_flight(heights, heights > 0) == (50, 65)
-    assert pr.jump_window(heights, heights > 0, margin=5) == (45, 71, 50)
-    assert pr.highest_flight(heights, np.zeros(100, dtype=bool)) is None
-    np.testing.assert_array_equal(pr.pick_frames(45, 71, 6), [45, 50, 55, 60, 65, 70])
-
-
-def test_record_jump_renders_the_highest_jump() -> None:
-    clip = pr.record_jump(FakeEnv(two_jumps()), fake_policy, seconds=2.0, frames=6, margin_s=0.1, movie=True)
-    shown = [int(frame[-1, -1, 0]) for frame in clip.strip]  # corner below the label
-    assert shown == [45, 50, 55, 60, 65, 70]
-    assert len(clip.movie) == 71 - 45
-    assert clip.apex == pytest.approx(two_jumps()[50:65].max())
-
-
-def test_filmstrip_command_with_fake_modules(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    env_module = types.ModuleType("ranger_env")
-    made: list[dict[str, object]] = []
-
-    def make_env(**kwargs: object) -> FakeEnv:
-        made.append(kwargs)
-        return FakeEnv(two_jumps())
-
-    env_module.RangerJumpEnv = make_env
-    policy_module = types.ModuleType("ppo_jump")
-    config = {"legs": 1, "t_a": 50.0, "seed": 3, "env_kwargs": {"control_hz": 50}}
-    policy_module.load_policy = lambda path: (fake_policy, config)
-    monkeypatch.setitem(sys.modules, "ranger_env", env_module)
-    monkeypatch.setitem(sys.modules, "ppo_jump", policy_module)
-    checkpoint = tmp_path / "step_30000000.pt"
-    checkpoint.write_bytes(b"fake")
-    strip, gif = tmp_path / "strip.png", tmp_path / "jump.gif"
-    argv = ["filmstrip", str(checkpoint), "--out", str(strip), "--gif", str(gif), "--seconds", "2"]
-    code, out, err = run_main([*argv, "--frames", "4"])
-    assert code == 0, err
-    with Image.open(strip) as image:
-        assert image.size == (4 * W + 3 * 4, H)
-    with Image.open(gif) as image:
-        # the default 0.2 s margin around take-off (50) and landing (65); 50 Hz: none dropped
-        assert image.n_frames == 76 - 40 and image.size == (W, H)
-    assert "apex 0.300 m" in out
-    assert made == [  # the run's own env settings, as long as the test
-        {"legs": 1, "torque_limit": 50.0, "render_mode": "rgb_array", "control_hz": 50, "max_episode_seconds": 2.0}
-    ]
 
 
 def test_rows_cut_off_mid_write_are_dropped(plotted: tuple[Path, int, str, str]) -> None:

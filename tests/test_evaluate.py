@@ -1,0 +1,129 @@
+"""evaluate.py: one rollout, one flight definition, the filmstrip and GIF, with a fake env and policy."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import evaluate  # noqa: E402
+
+H, W = 24, 32
+
+
+def two_jumps(n: int = 100) -> np.ndarray:
+    """Jump height per step: a low hop at steps 20-29, a high jump at steps 50-64."""
+    heights = np.zeros(n)
+    heights[20:30] = 0.1 * np.sin(np.linspace(0.1, np.pi - 0.1, 10))
+    heights[50:65] = 0.3 * np.sin(np.linspace(0.1, np.pi - 0.1, 15))
+    return heights
+
+
+class FakeEnv:
+    """The RangerJumpEnv interface evaluate.py uses; frame k is filled with the value k."""
+
+    control_dt = 0.02
+
+    def __init__(self, heights: np.ndarray) -> None:
+        self.heights, self.k = heights, 0
+        self.max_steps = len(heights)
+
+    def reset(self, *, seed: int | None = None) -> tuple[np.ndarray, dict[str, float]]:
+        self.k = 0
+        return np.zeros(3), {"foot_clearance": 0.0}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, object]]:
+        h = float(self.heights[self.k])
+        self.k += 1
+        info = {"jump_height": h, "foot_clearance": h, "airborne": h > 0}
+        return np.zeros(3), 0.0, False, self.k >= len(self.heights), info
+
+    def render(self) -> np.ndarray:
+        return np.full((H, W, 3), self.k - 1, dtype=np.uint8)
+
+    def close(self) -> None:
+        pass
+
+
+def fake_policy(obs: np.ndarray) -> np.ndarray:
+    return np.zeros(6)
+
+
+def trace_of(heights: np.ndarray, terminated: bool = False) -> evaluate.Trace:
+    return evaluate.Trace(0.0, heights, heights, heights > 0, terminated)
+
+
+def test_tile_frames_size() -> None:
+    frames = [np.full((H, W, 3), i, dtype=np.uint8) for i in range(5)]
+    strip = evaluate.tile_frames(frames, pad=4)
+    assert strip.shape == (H, 5 * W + 4 * 4, 3) and strip.dtype == np.uint8
+    assert strip[0, 2 * (W + 4)].tolist() == [2, 2, 2]
+    grid = evaluate.tile_frames(frames, columns=3, pad=2)
+    assert grid.shape == (2 * H + 2, 3 * W + 2 * 2, 3)
+    assert grid[H + 2, W + 2].tolist() == [4, 4, 4] and grid[-1, -1].tolist() == [255] * 3
+    with pytest.raises(ValueError, match="one size"):
+        evaluate.tile_frames([frames[0], np.zeros((H, W + 1, 3), dtype=np.uint8)])
+
+
+def test_flights_land_and_last_long_enough() -> None:
+    heights = two_jumps()
+    trace = trace_of(heights)
+    assert evaluate.find_flights(trace) == [(20, 30), (50, 65)]
+    assert evaluate.highest_flight(trace) == (50, 65)
+    assert evaluate.jump_window(trace, margin=5) == (45, 71, 50)
+    assert evaluate.highest_flight(trace_of(np.zeros(100))) is None
+    np.testing.assert_array_equal(evaluate.pick_frames(45, 71, 6), [45, 50, 55, 60, 65, 70])
+    short = np.zeros(20)
+    short[5:7] = 0.01  # 0.04 s in the air: chatter, not a jump
+    assert evaluate.find_flights(trace_of(short)) == []
+    in_air = np.zeros(20)
+    in_air[15:] = 0.2  # still in the air when the rollout ends: no landing, no jump
+    assert evaluate.find_flights(trace_of(in_air)) == []
+    fall = np.zeros(20)
+    fall[10:19] = 0.2  # the step after this flight is a fall
+    assert evaluate.find_flights(trace_of(fall, terminated=True)) == []
+
+
+def test_record_jump_renders_the_highest_jump() -> None:
+    clip = evaluate.record_jump(FakeEnv(two_jumps()), fake_policy, seconds=2.0, frames=6, margin_s=0.1, movie=True)
+    shown = [int(frame[-1, -1, 0]) for frame in clip.strip]  # corner below the label
+    assert shown == [45, 50, 55, 60, 65, 70]
+    assert len(clip.movie) == 71 - 45
+    assert clip.apex == pytest.approx(two_jumps()[50:65].max())
+
+
+def test_filmstrip_command_with_a_fake_env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    made: list[dict[str, object]] = []
+
+    def make_env(**kwargs: object) -> FakeEnv:
+        made.append(kwargs)
+        return FakeEnv(two_jumps())
+
+    config = {"legs": 1, "t_a": 50.0, "seed": 3, "env_config": {"control_hz": 50}}
+    monkeypatch.setattr(evaluate, "_policy", lambda path: (fake_policy, config, dict(config["env_config"])))
+    strip, gif = tmp_path / "strip.png", tmp_path / "jump.gif"
+    args = evaluate.FilmstripArgs(tmp_path / "ckpt.pt", out=strip, gif=gif, seconds=2.0, frames=4)
+    assert evaluate.run_filmstrip_command(args, make_env=make_env) == 0
+    with Image.open(strip) as image:
+        assert image.size == (4 * W + 3 * 4, H)
+    with Image.open(gif) as image:
+        # the default 0.2 s margin around take-off (50) and landing (65); 50 Hz: none dropped
+        assert image.n_frames == 76 - 40 and image.size == (W, H)
+    assert made == [  # the run's own env settings, as long as the test
+        {"legs": 1, "torque_limit": 50.0, "render_mode": "rgb_array", "control_hz": 50, "max_episode_seconds": 2.0}
+    ]
+
+
+def test_command_line_errors_are_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    assert evaluate.main(["nonsense"]) == 2
+    assert capsys.readouterr().err.startswith("error: the first argument must be one of")
+    assert evaluate.main(["jump-test", "/nonexistent.pt"]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert evaluate.main(["robustness", "/nonexistent.pt", "--seconds", "nan"]) == 2
+    assert "--seconds" in capsys.readouterr().err
