@@ -165,10 +165,12 @@ NOT_SETTINGS = {
 
 def run_settings(config: dict[str, Any]) -> tuple[tuple[str, str], ...]:
     """The other settings of a run as sorted (name, value) pairs; env_kwargs are spread out."""
-    out = {k: v for k, v in config.items() if k not in NOT_SETTINGS and k not in ("env_kwargs", "env_config")}
-    if isinstance(config.get("env_config"), dict):  # every env setting, resolved: compare those
-        out.update({k: v for k, v in config["env_config"].items() if k != "render_size"})
+    if isinstance(config.get("ppo"), dict) and isinstance(config.get("env_config"), dict):
+        # the trainer wrote its learning settings and the resolved env apart: compare exactly those
+        out = {**config["ppo"], **{k: v for k, v in config["env_config"].items() if k != "render_size"}}
         return tuple(sorted((k, json.dumps(v, sort_keys=True)) for k, v in out.items()))
+    # older configs: every flag but those that only say where or how fast a run went
+    out = {k: v for k, v in config.items() if k not in NOT_SETTINGS and k not in ("env_kwargs", "env_config")}
     env_kwargs = config.get("env_kwargs")
     if isinstance(env_kwargs, str):
         try:

@@ -230,6 +230,13 @@ RUN_ONLY_FLAGS = (
 )
 
 
+# The learning settings (what the policy learns with, beside the experiment and the env): config.json
+# keeps them under "ppo" too, so that tools compare runs without a hand-kept list of flags.
+PPO_SETTINGS = ("num_envs", "num_steps", "learning_rate", "anneal_lr", "gamma", "gae_lambda", "num_minibatches",
+                "update_epochs", "norm_adv", "clip_coef", "clip_vloss", "ent_coef", "vf_coef", "max_grad_norm",
+                "target_kl", "hidden", "init_log_std", "norm_reward", "eval_seconds")  # fmt: skip
+
+
 def resume_settings(args: Args, saved: dict[str, Any]) -> None:
     """Set every training setting of `args` to the saved run's; refuse a flag given with another value."""
     defaults = Args()
@@ -623,6 +630,7 @@ def run_config(args: Args, env_kwargs: dict[str, Any], env_config: dict[str, Any
     import pybullet
 
     cfg = asdict(args)
+    cfg["ppo"] = {name: cfg[name] for name in PPO_SETTINGS}  # what PPO learns with, under a key of its own
     cfg.update(
         run_name=args.run_name, env_kwargs=env_kwargs, env_config=env_config, curriculum=args.curriculum,
         command="python " + shlex.join(sys.argv), git_commit=git_commit(),
@@ -895,8 +903,11 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
                 returns = advantages + values
 
             b_obs = obs_buf.reshape(-1, obs_dim)
-            b_logprobs, b_actions = logprobs.reshape(-1), actions.reshape(-1, act_dim)
-            b_advantages, b_returns, b_values = advantages.reshape(-1), returns.reshape(-1), values.reshape(-1)
+            b_logprobs = logprobs.reshape(-1)
+            b_actions = actions.reshape(-1, act_dim)
+            b_advantages = advantages.reshape(-1)
+            b_returns = returns.reshape(-1)
+            b_values = values.reshape(-1)
 
             # PPO update, eq. (1)
             clipfracs = []

@@ -318,15 +318,25 @@ class RangerJumpEnv(gym.Env):
         args = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         check_env_args(args)
         self.config = resolved_config(args)
-        self.legs, self.render_mode = legs, render_mode
-        per_joint = [1, 2, 3] if legs == 1 else [0, 1, 2, 3] * 2
+        self.legs = legs
+        self.render_mode = render_mode
+        per_joint = [1, 2, 3] if legs == 1 else [0, 1, 2, 3] * 2  # which of (HAA, HFE, KFE, APD) each joint is
         self.kp = [float(kp[k]) for k in per_joint]
         self.kd = [float(kd[k]) for k in per_joint]
-        self.k_h, self.h_stimulus, self.h_penalty, self.v_max = k_h, h_stimulus, h_penalty, v_max
-        self.k_a, self.p_fall, self.h_min, self.h_kmin = k_a, p_fall, h_min, h_kmin
-        self.reset_noise, self.render_size = reset_noise, tuple(render_size)
-        self.motor_no_load_speed, self.motor_strength = motor_no_load_speed, float(motor_strength)
-        self.obs_noise, self.normalize_torque_obs = float(obs_noise), normalize_torque_obs
+        self.k_h = k_h
+        self.h_stimulus = h_stimulus
+        self.h_penalty = h_penalty
+        self.v_max = v_max
+        self.k_a = k_a
+        self.p_fall = p_fall
+        self.h_min = h_min
+        self.h_kmin = h_kmin
+        self.reset_noise = reset_noise
+        self.render_size = tuple(render_size)
+        self.motor_no_load_speed = motor_no_load_speed
+        self.motor_strength = float(motor_strength)
+        self.obs_noise = float(obs_noise)
+        self.normalize_torque_obs = normalize_torque_obs
         self.substeps = physics_hz // control_hz
         self.control_dt = 1.0 / control_hz
         self.max_steps = int(round(max_episode_seconds * control_hz))

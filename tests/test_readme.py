@@ -1,0 +1,39 @@
+"""README.md stays true: its equation table names functions that exist, and every flag has one role."""
+
+from __future__ import annotations
+
+import importlib
+import re
+import sys
+from dataclasses import fields
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import ppo_jump  # noqa: E402
+
+
+def equation_table() -> list[str]:
+    text = (ROOT / "README.md").read_text()
+    table = text.split("## Where each equation of the paper lives", 1)[1].split("\n\n", 2)[1]
+    return re.findall(r"`((?:ppo_jump|ranger_env|evaluate)\.[A-Za-z_.]+)`", table)
+
+
+def test_every_function_in_the_equation_table_exists():
+    names = equation_table()
+    assert len(names) >= 10
+    for name in names:
+        module, *path = name.split(".")
+        obj = importlib.import_module(module)
+        for part in path:
+            assert hasattr(obj, part), f"README names {name}, which does not exist"
+            obj = getattr(obj, part)
+        assert callable(obj), name
+
+
+def test_every_flag_is_experiment_learning_or_run_only():
+    experiment = {"legs", "t_a", "t_e", "curriculum_steps", "total_timesteps", "seed", "env_kwargs", "save_every"}
+    learning, run_only = set(ppo_jump.PPO_SETTINGS), set(ppo_jump.RUN_ONLY_FLAGS)
+    assert not (experiment & learning or experiment & run_only or learning & run_only)
+    assert {f.name for f in fields(ppo_jump.Args)} == experiment | learning | run_only
