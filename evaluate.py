@@ -3,6 +3,7 @@
     python evaluate.py jump-test CKPT [--seeds 10] [--gui] [--gif jump.gif]   # the 30-s jump test (Sect. 5)
     python evaluate.py robustness CKPT       # finer solves and perturbed worlds, into the run folder
     python evaluate.py filmstrip CKPT --out strip.png [--gif jump.gif]        # Fig. 5/7-style snapshots
+    python evaluate.py switch CKPT --to 50   # what a curriculum switch does to the policy's torque inputs
 
 Every test builds the env from the checkpoint's own config.json (`env_config`), so a checkpoint
 replays in the env it was trained in. One rollout loop (`rollout`) and one definition of a
@@ -549,10 +550,56 @@ def run_filmstrip_command(args: FilmstripArgs, make_env=RangerJumpEnv) -> int:
     return 0
 
 
+@dataclass
+class SwitchArgs:
+    """What the curriculum switch does to a policy's torque inputs (a_t of eq. (2)).
+
+    Replays a checkpoint trained at its T_E (a stage-1 checkpoint) at a new limit, from reset seeds
+    0 .. N-1: once with the torque inputs as shares of T_max (this env's default, so they look as
+    in training), once as the policy would see N·m inputs: scaled by new limit / old limit."""
+
+    checkpoint: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="CHECKPOINT")]
+    """checkpoint file written by ppo_jump.py, trained at the limit it ran with"""
+    to: float = 50.0
+    """the new torque limit [N·m]"""
+    seeds: int = 5
+    """reset seeds 0 .. N-1"""
+    seconds: float = 30.0
+    """length of each jump test [s]"""
+
+
+def run_switch_command(args: SwitchArgs) -> int:
+    from ranger_env import obs_layout
+
+    _check_seconds(args.seconds)
+    act, cfg, env_config = _policy(args.checkpoint)
+    trained_at = cfg["t_e"] if cfg.get("t_e") else cfg["t_a"]
+    if not env_config.get("normalize_torque_obs", False):
+        raise UsageError("this checkpoint was trained with torques in N·m; the comparison needs torque shares")
+    part = obs_layout(cfg["legs"])["a"]
+
+    def in_newton_metres(obs: np.ndarray) -> np.ndarray:
+        seen = np.array(obs, copy=True)
+        seen[part] *= args.to / trained_at  # N·m inputs shrink with the limit; the normaliser does not
+        return act(seen)
+
+    cases = [(f"at {trained_at:g} N·m (as trained)", act, trained_at),
+             (f"at {args.to:g} N·m, torque inputs as shares of T_max (the default)", act, args.to),
+             (f"at {args.to:g} N·m, torque inputs as N·m would be", in_newton_metres, args.to)]  # fmt: skip
+    for name, policy, limit in cases:
+        tests = [jump_test(policy, cfg["legs"], limit, args.seconds, env_config, seed=s) for s in range(args.seeds)]
+        h = [t["max_jump_height"] for t in tests]
+        n = [t["num_jumps"] for t in tests]
+        print(f"{name}: max jump height {min(h):.3f}-{max(h):.3f} m, flights {min(n)}-{max(n)}, "
+              f"fell {sum(t['fell'] for t in tests)} of {len(tests)}", flush=True)  # fmt: skip
+    return 0
+
+
 COMMANDS = {
     "jump-test": (JumpTestArgs, run_jump_test_command),
     "robustness": (RobustnessArgs, run_robustness_command),
     "filmstrip": (FilmstripArgs, run_filmstrip_command),
+    "switch": (SwitchArgs, run_switch_command),
 }
 
 
