@@ -38,7 +38,7 @@ class Args:
     """seconds per measurement"""
     num_envs: int = ppo_jump.Args.num_envs
     """envs of the vectorised setup (default: the trainer's)"""
-    num_workers: int = ppo_jump.Args.num_workers
+    num_workers: int = 1
     """worker processes besides the trainer process (default: the trainer's)"""
 
 

@@ -23,6 +23,7 @@ import shlex
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -74,10 +75,14 @@ class Args:
     # --- vectorised environments
     num_envs: int = 16
     """parallel environments"""
-    num_workers: int = 1
-    """worker processes besides the trainer, which steps an equal share of the envs itself; 0: all in-process"""
-    update_threads: int = 2
-    """torch threads for the PPO update, while the env workers wait (the rollout uses one, beside them)"""
+    cpus: int = 0
+    """cores this run may use; 0: the cores this process may run on (Slurm: SLURM_CPUS_PER_TASK), shared
+    equally with the other ppo_jump.py runs already going on this machine"""
+    num_workers: int | None = None
+    """worker processes besides the trainer, which steps an equal share of the envs itself; 0: all in-process;
+    default: one core each, i.e. cpus - 1"""
+    update_threads: int | None = None
+    """torch threads for the PPO update, while the env workers wait (the rollout uses one); default: cpus"""
 
     # --- PPO (eq. (1)) hyperparameters
     num_steps: int = 256
@@ -147,6 +152,43 @@ class UsageError(Exception):
     """A mistake of the user's: printed as one line, exit code 2."""
 
 
+RUNS_DIR = Path(tempfile.gettempdir()) / "ppo_jump_runs"  # one file per live run: how many share the machine
+
+
+def other_live_runs() -> int:
+    """How many other ppo_jump.py trainings are running on this machine (from their registry files)."""
+    count = 0
+    for path in RUNS_DIR.glob("*.run"):
+        try:
+            pid = int(path.stem)
+            os.kill(pid, 0)
+        except (ValueError, ProcessLookupError):
+            path.unlink(missing_ok=True)  # a run that ended without cleaning up
+            continue
+        except PermissionError:
+            pass  # alive, another user's
+        count += pid != os.getpid()
+    return count
+
+
+def cpu_setup(args: Args) -> str:
+    """Fill in --cpus, --num-workers and --update-threads that were left to detect; say what was chosen."""
+    why = "--cpus"
+    if args.cpus == 0:
+        cores = int(os.environ.get("SLURM_CPUS_PER_TASK", 0)) or len(os.sched_getaffinity(0))
+        others = other_live_runs()
+        args.cpus = max(1, cores // (others + 1))
+        why = f"{cores} core(s)" + (f" shared with {others} other run(s)" if others else "")
+    if args.num_workers is None:
+        args.num_workers = min(args.cpus - 1, args.num_envs - 1)
+    if args.update_threads is None:
+        args.update_threads = args.cpus
+    return (
+        f"CPU budget {args.cpus} ({why}): {args.num_workers} worker process(es) beside the trainer, "
+        f"{args.update_threads} PPO-update thread(s)"
+    )
+
+
 def torque_limit_at(global_step: int, args: Args) -> tuple[int, float]:
     """The "recovery from injury" curriculum (Sect. 4.3): (stage, T_max) for an env step.
 
@@ -174,10 +216,14 @@ def check_args(args: Args) -> dict[str, Any]:
             f"--curriculum-steps must lie between 0 and --total-timesteps ({args.total_timesteps}), "
             f"got {args.curriculum_steps}"
         )
-    for name in ("num_envs", "num_steps", "num_minibatches", "update_epochs", "save_every", "update_threads"):
+    for name in ("num_envs", "num_steps", "num_minibatches", "update_epochs", "save_every"):
         if getattr(args, name) <= 0:
             raise UsageError(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
-    if not 0 <= args.num_workers < args.num_envs:
+    if args.cpus < 0:
+        raise UsageError(f"--cpus must be >= 0 (0: detect), got {args.cpus}")
+    if args.update_threads is not None and args.update_threads <= 0:
+        raise UsageError(f"--update-threads must be > 0, got {args.update_threads}")
+    if args.num_workers is not None and not 0 <= args.num_workers < args.num_envs:
         raise UsageError(
             f"--num-workers must be between 0 and --num-envs - 1 ({args.num_envs - 1}), got {args.num_workers}"
         )
@@ -216,6 +262,7 @@ RUN_ONLY_FLAGS = (
     "results_dir",
     "run_name",
     "resume",
+    "cpus",
     "num_workers",
     "update_threads",
     "tensorboard",
@@ -759,6 +806,11 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
     args.minibatch_size = args.batch_size // args.num_minibatches
     args.num_iterations = math.ceil(args.total_timesteps / args.batch_size)
     ckpt_dir.mkdir(parents=True, exist_ok=True)
+    auto_threads = args.update_threads is None and args.cpus == 0
+    print(cpu_setup(args), flush=True)
+    RUNS_DIR.mkdir(exist_ok=True)
+    run_file = RUNS_DIR / f"{os.getpid()}.run"
+    run_file.write_text(str(run_dir.resolve()))
 
     # Reproducibility: same seed and flags, same numbers (on the same machine).
     torch.set_num_threads(1)  # during rollouts the env workers own the other cores
@@ -889,7 +941,10 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
                 heights.append(result.jump_height)
 
             update_start = time.time()
-            torch.set_num_threads(args.update_threads)  # the workers are idle until the next rollout
+            threads = args.update_threads
+            if auto_threads:  # a run started beside this one since: leave it its share of the cores
+                threads = min(threads, max(1, len(os.sched_getaffinity(0)) // (1 + other_live_runs())))
+            torch.set_num_threads(threads)  # the workers are idle until the next rollout
             # GAE
             with torch.no_grad():
                 next_value = agent.get_value(agent.normalize(next_obs_raw)).reshape(1, -1)
@@ -991,6 +1046,7 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
                 print(f"stopped at step {global_step:,}; continue with the same flags and --resume", flush=True)
                 break
     finally:
+        run_file.unlink(missing_ok=True)
         stop.restore()
         envs.close()
         train_log.close()

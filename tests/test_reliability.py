@@ -190,3 +190,24 @@ def test_flights_end_in_a_landing_and_see_every_substep():
     # the first flight (3 steps) counts; the second is split by a touch at a substep into two short
     # ones (< 0.06 s each); the last one has not landed when the test ends
     assert result["num_jumps"] == 1 and result["fell"] == 0
+
+
+def test_a_second_run_takes_its_share_of_the_cores(monkeypatch, tmp_path):
+    monkeypatch.setattr(ppo_jump, "RUNS_DIR", tmp_path)
+    monkeypatch.setattr(ppo_jump.os, "sched_getaffinity", lambda pid: {0, 1})
+    monkeypatch.delenv("SLURM_CPUS_PER_TASK", raising=False)
+    alone = ppo_jump.Args()
+    assert "CPU budget 2" in ppo_jump.cpu_setup(alone)
+    assert (alone.num_workers, alone.update_threads) == (1, 2)
+    (tmp_path / f"{os.getppid()}.run").write_text("another run")  # a live process: pytest's parent
+    (tmp_path / "999999999.run").write_text("a run that died without cleaning up")
+    beside = ppo_jump.Args()
+    assert "shared with 1 other run" in ppo_jump.cpu_setup(beside)
+    assert (beside.cpus, beside.num_workers, beside.update_threads) == (1, 0, 1)
+    assert not (tmp_path / "999999999.run").exists()
+    monkeypatch.setenv("SLURM_CPUS_PER_TASK", "4")
+    slurm = ppo_jump.Args()
+    ppo_jump.cpu_setup(slurm)
+    assert slurm.cpus == 2  # 4 cores given by Slurm, shared with the one live run
+    given = ppo_jump.Args(cpus=1, num_workers=0, update_threads=1)
+    assert "CPU budget 1 (--cpus)" in ppo_jump.cpu_setup(given)
