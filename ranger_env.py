@@ -261,7 +261,7 @@ class RangerJumpEnv(gym.Env):
     | k_a | 0.05 | pelvis angular-velocity penalty gain K_a [1/(rad/s)] |
     | p_fall | 100.0 | fall penalty P_fall |
     | h_min | -0.60 | fall when h drops below this [m]: the pelvis top (0.97 m standing) is then 0.37 m |
-    |       |       | above the ground. Landings from 1 m can sink below -0.4 m and recover |
+    |       |       | above the ground (chosen under the round-1 motors, whose landings sank deeper) |
     | h_kmin | 0.15 | fall when a knee is lower than this [m] (0.38 m standing) |
     | init_pose_deg | (10, -20, 10) | standing HFE, KFE, APD [deg]: slightly bent knees |
     | reset_noise | 0.02 | joint-angle noise at reset [rad]; the pelvis is then moved so the feet touch the ground |
