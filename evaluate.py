@@ -151,6 +151,7 @@ def conditions(env_config: dict[str, Any]) -> dict[str, dict[str, Any]]:
         "nominal": {},
         "2x physics rate": {"physics_hz": 2 * env_config["physics_hz"]},
         "5x solver iterations": {"solver_iterations": 5 * env_config["solver_iterations"]},
+        "reference solve (4 kHz, 100 iterations)": {"physics_hz": 4000, "solver_iterations": 100},
         "friction 0.7": {"friction": 0.7},
         "friction 1.3": {"friction": 1.3},
         "masses -10 %": {"mass_scale": 0.9 * env_config["mass_scale"]},
