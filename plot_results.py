@@ -570,9 +570,9 @@ class PlotArgs:
 
     FOLDER is a run folder or a folder with run folders one or two levels down. Writes
     fig6a_one_leg_torque_limits, fig6b_one_leg_curriculum, fig6c_two_leg_curriculum and
-    train_<run_name>, as PNG and PDF. For a filmstrip of one jump from a checkpoint, see
-    `python plot_results.py filmstrip --help`; for a Markdown table of the runs,
-    `python plot_results.py table --help`.
+    train_<run_name>, as PNG and PDF. For a Markdown table of the runs, see
+    `python plot_results.py table --help`; for a filmstrip of one jump from a checkpoint,
+    `python evaluate.py filmstrip --help`.
     """
 
     folder: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="FOLDER")]
