@@ -25,7 +25,8 @@ TINY = dict(num_envs=4, num_steps=128, num_minibatches=2, update_epochs=2, eval_
 
 
 def tiny_args(tmp_path: Path, **kw) -> ppo_jump.Args:
-    return ppo_jump.Args(**{"results_dir": str(tmp_path), "num_workers": 0, **TINY, **kw})
+    # one update thread: the float summation order, and so the numbers, must not depend on the load
+    return ppo_jump.Args(**{"results_dir": str(tmp_path), "num_workers": 0, "update_threads": 1, **TINY, **kw})
 
 
 def rows(path: Path) -> list[dict[str, str]]:
@@ -121,7 +122,7 @@ def test_same_seed_same_train_csv(tmp_path):
 # ---------------------------------------------------------------- interruption
 CLI_RUN = ["--legs", "1", "--t-a", "60", "--total-timesteps", "8192", "--save-every", "1024", "--num-envs", "4",
            "--num-steps", "128", "--num-minibatches", "2", "--update-epochs", "2", "--eval-seconds", "0.3",
-           "--num-workers", "0", "--no-tensorboard"]  # fmt: skip
+           "--num-workers", "0", "--update-threads", "1", "--no-tensorboard"]  # fmt: skip
 
 
 def start_cli(tmp_path: Path, *extra: str) -> subprocess.Popen:
