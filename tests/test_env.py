@@ -358,6 +358,14 @@ def test_reset_restores_the_same_start():
         ({"physics_hz": 500, "control_hz": 60}, "multiple of control_hz"),
         ({"init_pose_deg": (10, 30, 10)}, "outside the joint ranges"),
         ({"motor_no_load_speed": 0.0}, "motor_no_load_speed must be"),
+        ({"legs": 1.0}, "legs must be 1 or 2"),
+        ({"legs": True}, "legs must be 1 or 2"),
+        ({"k_h": "abc"}, "k_h must be a finite number"),
+        ({"max_episode_seconds": float("nan")}, "max_episode_seconds must be"),
+        ({"rotor_inertia": (0.02, 0.02, -1.0, 0.02)}, "rotor_inertia must be"),
+        ({"friction": 0.0}, "friction must be"),
+        ({"obs_noise": -0.1}, "obs_noise must be"),
+        ({"solver_iterations": 2.5}, "solver_iterations must be"),
     ],
 )
 def test_bad_constructor_arguments(kwargs, match):

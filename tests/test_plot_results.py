@@ -469,3 +469,17 @@ def test_missing_jump_heights_are_said_to_be_missing(tmp_path: Path) -> None:
     assert code == 0, err
     row = [line for line in out.splitlines() if line.startswith("| a ")][0]
     assert "values missing" in row and "nan" not in row and "inf" not in row
+
+
+def test_experiments_and_labels_come_from_the_resolved_configuration(tmp_path: Path) -> None:
+    env = {"physics_hz": 1000, "motor_no_load_speed": 30.0, "friction": 1.0}
+    for name, seed, extra_env in (("a", 1, {}), ("b", 2, {}), ("c", 1, {"friction": 0.8})):
+        folder = write_run(tmp_path / name, t_a=100.0, seed=seed)
+        config = json.loads((folder / "config.json").read_text())
+        config.update({"ppo": {"gamma": 0.995}, "env_config": {**env, **extra_env}, "env_kwargs": extra_env,
+                       "command": f"run {name}", "update_threads": seed})  # fmt: skip
+        (folder / "config.json").write_text(json.dumps(config))
+    groups = pr.group_runs(pr.load_runs(tmp_path))
+    labels = sorted((e.label, len(runs)) for e, runs in groups.items())
+    # runs at the defaults are one experiment, labelled by the setting that differs, with its value
+    assert labels == [("100 Nm [friction=0.8]", 1), ("100 Nm [friction=1.0]", 2)]
