@@ -530,6 +530,7 @@ class RangerJumpEnv(gym.Env):
         robot, joints, kp, kd = self._robot, self._joints, self.kp, self.kd
         n, w0, tmax = len(joints), self.motor_no_load_speed, self.torque_limit * self.motor_strength
         tau = [0.0] * n
+        watch, touched = self.watch_substep_contacts, False  # read once, not at every substep
         for _ in range(self.substeps):
             states = self._joint_states(robot, joints)
             for i in range(n):
@@ -542,8 +543,9 @@ class RangerJumpEnv(gym.Env):
                 tau[i] = b if t > b else (-b if t < -b else t)
             self._motor(robot, joints, pb.TORQUE_CONTROL, forces=tau)
             self._step_sim()
-            if self.watch_substep_contacts and not self._touched:
-                self._touched = bool(self._contacts(robot, self._plane))
+            if watch and not touched:
+                touched = bool(self._contacts(robot, self._plane))
+        self._touched = touched
         return tau
 
     def action_for(self, joint_deg, share) -> np.ndarray:
