@@ -2,8 +2,7 @@
 
     python benchmark.py                 # everything, about 2 minutes on 2 cores
     python benchmark.py --only env      # one env per robot, and where its step time goes
-    python benchmark.py --only vec      # the trainer's vectorised envs, without and with the policy
-    python benchmark.py --only train    # end-to-end training steps/s vs rollout-only steps/s
+    python benchmark.py --only throughput  # training vs the ceiling of two env processes, where time goes
     python benchmark.py --only openloop # how high the scripted open-loop jump goes (not a speed)
     python benchmark.py --only convergence  # scripted jumps at the defaults vs a 4 kHz, 100-iteration solve
 
@@ -15,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import multiprocessing as mp
 import os
 import tempfile
 import time
@@ -32,14 +32,14 @@ from ranger_env import SCRIPTED_JUMPS, STANDING_POSE_DEG, RangerJumpEnv, scripte
 
 @dataclass
 class Args:
-    only: Literal["all", "env", "vec", "train", "openloop", "convergence"] = "all"
+    only: Literal["all", "env", "throughput", "openloop", "convergence"] = "all"
     """which part to measure"""
     seconds: float = 5.0
-    """seconds per measurement"""
-    num_envs: int = ppo_jump.Args.num_envs
-    """envs of the vectorised setup (default: the trainer's)"""
-    num_workers: int = 1
-    """worker processes besides the trainer process (default: the trainer's)"""
+    """seconds per measurement of one env, and of the ceiling"""
+    rounds: int = 3
+    """throughput: alternating rounds of ceiling and training (medians are reported)"""
+    iterations: int = 9
+    """throughput: PPO iterations of each training round (the first, with the start-up, is not counted)"""
 
 
 def scripted_actions(env: RangerJumpEnv, mode: str, k: int) -> np.ndarray:
@@ -97,42 +97,133 @@ def breakdown(env: RangerJumpEnv, mode: str, seconds: float) -> dict[str, float]
     return {k: v / steps * 1e6 for k, v in spent.items()}
 
 
-def bench_vec(legs: int, num_envs: int, num_workers: int, seconds: float, with_policy: bool) -> float:
-    envs = ppo_jump.VecEnv(num_envs, num_workers, legs, 100.0, {}, seed=0)
-    probe = RangerJumpEnv(legs=legs)
-    agent = ppo_jump.Agent(probe.observation_space.shape[0], probe.action_space.shape[0])
-    obs = envs.reset()
+def _ceiling_process(legs: int, seeds: list[int], seconds: float, barrier, results) -> None:
+    """One of the ceiling's two processes: its envs stepped by the untrained policy, nothing else."""
+    torch.set_num_threads(1)
+    envs = [RangerJumpEnv(legs=legs, torque_limit=100.0) for _ in seeds]
+    obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, seeds)])
+    torch.manual_seed(0)
+    agent = ppo_jump.Agent(obs.shape[1], envs[0].action_space.shape[0], init_log_std=ppo_jump.Args.init_log_std)
+    actor, std = agent.rollout_actor(), agent.actor_logstd.detach().exp().numpy()[0]
+    rng = np.random.default_rng(seeds[0])
+    barrier.wait()
     steps, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
-        if with_policy:
-            with torch.no_grad():
-                action = agent.get_action_and_value(agent.normalize(torch.as_tensor(obs)))[0].numpy()
-        else:
-            action = np.tile(scripted_actions(probe, "jumping", steps), (num_envs, 1))
-        obs, *_ = envs.step(action)
-        steps += 1
+        actions = actor(obs)[1] + std * rng.standard_normal((len(envs), std.shape[0]), dtype=np.float32)
+        for i, (env, a) in enumerate(zip(envs, actions)):
+            o, _, term, trunc, _ = env.step(a)
+            obs[i] = env.reset()[0] if term or trunc else o
+        steps += len(envs)
+    results.put(steps / (time.perf_counter() - start))
+
+
+def bench_ceiling(legs: int, num_envs: int, seconds: float) -> float:
+    """The ceiling: two independent processes, each stepping half of the envs with the untrained
+    policy (the trainer's first actions), no trainer and no communication. Total steps/s."""
+    ctx = mp.get_context("fork")
+    barrier, results = ctx.Barrier(2), ctx.Queue()
+    halves = np.array_split(np.arange(num_envs), 2)
+    procs = [ctx.Process(target=_ceiling_process, args=(legs, h.tolist(), seconds, barrier, results)) for h in halves]
+    for p in procs:
+        p.start()
+    total = sum(results.get() for _ in procs)
+    for p in procs:
+        p.join()
+    return total
+
+
+class NoPhysicsEnv:
+    """An env that does no work: stepping it through VecEnv measures the transport alone."""
+
+    def __init__(self, legs: int = 1, torque_limit: float = 100.0, **_) -> None:
+        probe = RangerJumpEnv(legs=legs)
+        self.observation_space, self.action_space = probe.observation_space, probe.action_space
+        probe.close()
+        self.torque_limit, self.obs = torque_limit, np.zeros(self.observation_space.shape, np.float32)
+
+    def reset(self, seed=None):
+        return self.obs, {}
+
+    def step(self, action):
+        return self.obs, 0.0, False, False, {"jump_height": 0.0}
+
+    def set_torque_limit(self, t: float) -> None:
+        self.torque_limit = t
+
+    def close(self) -> None:
+        pass
+
+
+def bench_transport(legs: int, seconds: float = 2.0) -> float:
+    """Microseconds per group step spent on the way (pipe message and shared memory, both ways), with
+    envs that do no work: the trainer's groups of the default setup, two workers."""
+    args = ppo_jump.Args(legs=legs)
+    envs = ppo_jump.VecEnv(args.num_envs, args.env_groups, 2, legs, 100.0, {}, 0, make_env=NoPhysicsEnv)
+    envs.reset()
+    for g in range(envs.num_groups):
+        envs.step_async(g)
+    count, start = 0, time.perf_counter()
+    while time.perf_counter() - start < seconds:
+        g, _ = envs.wait_any()
+        envs.step_async(g)
+        count += 1
     elapsed = time.perf_counter() - start
+    for _ in range(envs.num_groups):
+        envs.wait_any()
     envs.close()
-    probe.close()
-    return steps * num_envs / elapsed
+    return elapsed / count * 1e6 * 2  # two workers answer at once: each group step takes twice the interval
 
 
-def bench_train(legs: int, num_envs: int, num_workers: int, iterations: int = 8) -> dict[str, float]:
+def bench_train(legs: int, iterations: int, cpus: int) -> dict:
+    """End-to-end training at the defaults; steps/s over all but the first iteration (worker start-up),
+    the rollout-only steps/s of train.csv, and the trainer's timers."""
+    timers: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
-        args = ppo_jump.Args(legs=legs, t_a=100.0, num_envs=num_envs, num_workers=num_workers,
-                             total_timesteps=iterations * num_envs * 256, save_every=10**9, eval_seconds=0.1,
-                             results_dir=tmp, tensorboard=False)  # fmt: skip
+        args = ppo_jump.Args(legs=legs, t_a=100.0, total_timesteps=iterations * ppo_jump.Args.num_envs * 256,
+                             save_every=10**9, eval_seconds=0.1, results_dir=tmp, tensorboard=False,
+                             cpus=cpus)  # fmt: skip
         with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
-            run_dir = ppo_jump.train(args)
+            run_dir = ppo_jump.train(args, timers=timers)
         with open(run_dir / "train.csv") as f:
-            rows = list(csv.DictReader(f))[1:]  # the first iteration includes worker start-up
+            rows = list(csv.DictReader(f))
     walls = [float(r["wall_time"]) for r in rows]
     steps = int(rows[-1]["global_step"]) - int(rows[0]["global_step"])
     return {
         "train_sps": steps / (walls[-1] - walls[0]),
-        "rollout_sps": float(np.mean([float(r["rollout_sps"]) for r in rows])),
-        "update_seconds": float(np.mean([float(r["update_seconds"]) for r in rows])),
+        "rollout_sps": float(np.median([float(r["rollout_sps"]) for r in rows[1:]])),
+        "timers": timers,
+        "steps": int(rows[-1]["global_step"]),
+        "setup": (args.num_workers, args.env_groups, args.update_threads),
     }
+
+
+def throughput(legs: int, rounds: int, seconds: float, iterations: int) -> None:
+    num_envs = ppo_jump.Args.num_envs
+    ceilings, trains, rollouts, last = [], [], [], None
+    for _ in range(rounds):  # alternate, so that a slow minute of the machine hits both
+        ceilings.append(bench_ceiling(legs, num_envs, seconds))
+        last = bench_train(legs, iterations, cpus=2)
+        trains.append(last["train_sps"])
+        rollouts.append(last["rollout_sps"])
+    ceiling, train, rollout = (float(np.median(x)) for x in (ceilings, trains, rollouts))
+    workers, groups, threads = last["setup"]
+    print(f"{legs} leg(s): ceiling {ceiling:7,.0f} steps/s (2 processes x {num_envs // 2} envs); "
+          f"rollout only {rollout:7,.0f} ({rollout / ceiling:.0%}); "
+          f"training end to end {train:7,.0f} ({train / ceiling:.0%})")  # fmt: skip
+    print(f"    medians of {rounds} alternating rounds; ceilings {', '.join(f'{x:,.0f}' for x in ceilings)}; "
+          f"training {', '.join(f'{x:,.0f}' for x in trains)}")  # fmt: skip
+    print(f"    setup: {num_envs} envs in {groups} groups, {workers} env workers, {threads} update thread(s)")
+    t, steps = last["timers"], last["steps"]
+    per_step = lambda s: s / steps * 1e6  # noqa: E731 - microseconds per env step
+    busy = t.pop("env stepping")
+    rollout_s = t["trainer, rollout"]
+    print(f"    where the time goes (last round, {steps:,} steps; us per env step of the whole run):")
+    print(f"      env stepping, in each worker: {', '.join(f'{per_step(x) * len(busy):.0f}' for x in busy)} us "
+          f"per env step it takes; busy {', '.join(f'{x / rollout_s:.0%}' for x in busy)} of the rollout")  # fmt: skip
+    for name in ppo_jump.TIMED_PHASES:
+        print(f"      trainer, {name:24s} {per_step(t[name]):7.1f} us")
+    print(f"      transport alone (no-physics envs): {bench_transport(legs):.0f} us per group step, "
+          f"{bench_transport(legs) / (num_envs / groups):.1f} us per env step")  # fmt: skip
 
 
 OLD = {"physics_hz": 500, "rotor_inertia": (0.0, 0.0, 0.0, 0.0), "kd": (5.0, 5.0, 5.0, 0.5)}
@@ -168,14 +259,6 @@ def main() -> None:
                 for k, v in r.items():
                     if k not in ("sps", "falls"):
                         print(f"    {k:38s} {v:6.1f} us per env step (with timers on)")
-    if args.only in ("all", "vec"):
-        print(f"\n== vectorised: {args.num_envs} envs, the trainer process and N worker processes ==")
-        for legs in (1, 2):
-            for workers in sorted({0, 1, 2, args.num_workers}):
-                scripted = bench_vec(legs, args.num_envs, workers, args.seconds, with_policy=False)
-                policy = bench_vec(legs, args.num_envs, workers, args.seconds, with_policy=True)
-                print(f"{legs} leg(s), N = {workers}: scripted jumping {scripted:7,.0f} steps/s; "
-                      f"with the untrained policy {policy:7,.0f} steps/s")  # fmt: skip
     if args.only in ("all", "openloop"):
         print("\n== scripted open-loop jump (ranger_env.scripted_jump): apex of h [m] ==")
         for legs in (1, 2):
@@ -193,14 +276,12 @@ def main() -> None:
             for jump in SCRIPTED_JUMPS:
                 for legs, limit in ((1, 50.0), (1, 100.0), (1, 150.0), (2, 100.0)):
                     print(f"{jump:6s} {legs} leg(s) {limit:3.0f} N·m: " + convergence_row(legs, limit, jump, extra))
-    if args.only in ("all", "train"):
-        print(f"\n== training end to end ({args.num_envs} envs, N = {args.num_workers}, PPO defaults) ==")
-        print("(target: training steps/s >= 75 % of rollout-only steps/s)")
+    if args.only in ("all", "throughput"):
+        print(f"\n== training throughput against the ceiling (git {ppo_jump.git_commit()[:12]}, "
+              f"{time.strftime('%Y-%m-%d')}) ==")  # fmt: skip
+        print("(targets: training end to end >= 85 % of the ceiling for one leg, >= 80 % for two legs)")
         for legs in (1, 2):
-            r = bench_train(legs, args.num_envs, args.num_workers)
-            ratio = r["train_sps"] / r["rollout_sps"]
-            print(f"{legs} leg(s): training {r['train_sps']:7,.0f} steps/s; rollout only {r['rollout_sps']:7,.0f} "
-                  f"steps/s; ratio {ratio:.0%}; update {r['update_seconds']:.2f} s per iteration")  # fmt: skip
+            throughput(legs, args.rounds, args.seconds, args.iterations)
 
 
 if __name__ == "__main__":

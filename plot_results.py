@@ -158,7 +158,8 @@ class Run:
 NOT_SETTINGS = {
     "legs", "t_a", "t_e", "curriculum_steps", "curriculum", "seed", "run_name", "results_dir", "resume",
     "tensorboard", "git_commit", "command", "versions", "machine", "resumed", "jump_test", "gui", "gif",
-    "num_workers", "update_threads", "save_every", "batch_size", "minibatch_size", "num_iterations", "test_seeds",
+    "cpus", "env_groups", "num_workers", "update_threads", "save_every", "batch_size", "minibatch_size",
+    "num_iterations", "test_seeds",
     "robustness", "total_timesteps",  # a longer run of the same settings is the same experiment, drawn further
 }  # fmt: skip
 

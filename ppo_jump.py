@@ -17,7 +17,9 @@ import csv
 import json
 import math
 import multiprocessing as mp
+import multiprocessing.connection
 import os
+import pickle
 import platform
 import shlex
 import signal
@@ -34,7 +36,6 @@ import numpy as np
 import torch
 import torch.nn as nn
 import tyro
-from torch.distributions.normal import Normal
 
 from evaluate import jump_test
 from ranger_env import ENV_ARGS, REWARD_TERMS, RangerJumpEnv, check_env_args, resolved_config
@@ -75,14 +76,17 @@ class Args:
     # --- vectorised environments
     num_envs: int = 16
     """parallel environments"""
+    env_groups: int = 4
+    """the envs are stepped in this many groups; while one group steps, the policy acts for another
+    (double-buffered sampling). The numbers depend on it, never on --cpus or --num-workers"""
     cpus: int = 0
     """cores this run may use; 0: the cores this process may run on (Slurm: SLURM_CPUS_PER_TASK), shared
     equally with the other ppo_jump.py runs already going on this machine"""
     num_workers: int | None = None
-    """worker processes besides the trainer, which steps an equal share of the envs itself; 0: all in-process;
-    default: one core each, i.e. cpus - 1"""
-    update_threads: int | None = None
-    """torch threads for the PPO update, while the env workers wait (the rollout uses one); default: cpus"""
+    """processes that step the env groups while the trainer computes actions; 0: the trainer steps them
+    itself; default: one per core (0 with one core), at most one per group"""
+    update_threads: int = 1
+    """torch threads of the PPO update (the rollout uses one); the float sums, and so the numbers, depend on it"""
 
     # --- PPO (eq. (1)) hyperparameters
     num_steps: int = 256
@@ -180,11 +184,10 @@ def cpu_setup(args: Args) -> str:
         args.cpus = max(1, cores // (others + 1))
         why = f"{cores} core(s)" + (f" shared with {others} other run(s)" if others else "")
     if args.num_workers is None:
-        args.num_workers = min(args.cpus - 1, args.num_envs - 1)
-    if args.update_threads is None:
-        args.update_threads = args.cpus
+        args.num_workers = 0 if args.cpus == 1 else min(args.cpus, args.env_groups)
+    where = f"{args.num_workers} env worker process(es)" if args.num_workers else "the trainer process"
     return (
-        f"CPU budget {args.cpus} ({why}): {args.num_workers} worker process(es) beside the trainer, "
+        f"CPU budget {args.cpus} ({why}): {args.num_envs} envs in {args.env_groups} groups stepped by {where}, "
         f"{args.update_threads} PPO-update thread(s)"
     )
 
@@ -221,11 +224,14 @@ def check_args(args: Args) -> dict[str, Any]:
             raise UsageError(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
     if args.cpus < 0:
         raise UsageError(f"--cpus must be >= 0 (0: detect), got {args.cpus}")
-    if args.update_threads is not None and args.update_threads <= 0:
+    if args.update_threads <= 0:
         raise UsageError(f"--update-threads must be > 0, got {args.update_threads}")
-    if args.num_workers is not None and not 0 <= args.num_workers < args.num_envs:
+    if not 1 <= args.env_groups <= min(args.num_envs, 255):
+        raise UsageError(f"--env-groups must be between 1 and --num-envs ({args.num_envs}, at most 255), "
+                         f"got {args.env_groups}")  # fmt: skip
+    if args.num_workers is not None and not 0 <= args.num_workers <= args.env_groups:
         raise UsageError(
-            f"--num-workers must be between 0 and --num-envs - 1 ({args.num_envs - 1}), got {args.num_workers}"
+            f"--num-workers must be between 0 and --env-groups ({args.env_groups}), got {args.num_workers}"
         )
     if not (math.isfinite(args.eval_seconds) and args.eval_seconds > 0):
         raise UsageError(f"--eval-seconds must be a finite number > 0, got {args.eval_seconds}")
@@ -257,12 +263,15 @@ def parse_env_kwargs(text: str) -> dict[str, Any]:
 
 
 # Flags that say where and how fast a run goes, not what it learns: a resumed run takes these from
-# the command line and every other setting from its config.json.
+# the command line and every other setting from its config.json. (--env-groups and --update-threads
+# change the float rounding, and so the numbers, but not the algorithm; --cpus and --num-workers change
+# nothing but the speed.)
 RUN_ONLY_FLAGS = (
     "results_dir",
     "run_name",
     "resume",
     "cpus",
+    "env_groups",
     "num_workers",
     "update_threads",
     "tensorboard",
@@ -357,7 +366,7 @@ class EpisodeStats:
 
 
 class StepResult(NamedTuple):
-    """One step of a group of envs (auto-reset: obs is the new episode's first after an episode end)."""
+    """One step of the envs (auto-reset: obs is the new episode's first after an episode end)."""
 
     obs: np.ndarray
     reward: np.ndarray
@@ -368,41 +377,71 @@ class StepResult(NamedTuple):
     episodes: list[dict[str, float]]  # summaries of the episodes that ended
 
 
-class EnvGroup:
-    """Several envs stepped one after another, with auto-reset; runs in a worker or in-process."""
+class StepBuffers:
+    """What the envs and the trainer exchange, one row per env, in shared memory: the trainer writes a
+    group's actions, the process that steps the group writes its results, and only a one-byte message
+    goes through a pipe (no pickling of arrays)."""
 
-    def __init__(self, make_env, legs: int, torque_limit: float, env_kwargs: dict[str, Any], seeds: list[int]) -> None:
+    FIELDS = {"actions": ("act", np.float32), "obs": ("obs", np.float32), "final_obs": ("obs", np.float32),
+              "reward": (None, np.float64), "terminated": (None, np.bool_), "truncated": (None, np.bool_),
+              "jump_height": (None, np.float64)}  # fmt: skip
+
+    def __init__(self, num_envs: int, obs_dim: int, act_dim: int, ctx) -> None:
+        self.shapes = {name: (num_envs, *({"act": (act_dim,), "obs": (obs_dim,), None: ()}[kind]))
+                       for name, (kind, _) in self.FIELDS.items()}  # fmt: skip
+        self.raw = {name: ctx.RawArray("b", int(np.prod(self.shapes[name])) * np.dtype(dtype).itemsize)
+                    for name, (_, dtype) in self.FIELDS.items()}  # fmt: skip
+        self.attach()
+
+    def attach(self) -> None:
+        for name, (_, dtype) in self.FIELDS.items():
+            setattr(self, name, np.frombuffer(self.raw[name], dtype).reshape(self.shapes[name]))
+
+    def __getstate__(self) -> dict:  # to a spawned worker: the shared memory, not copies of the views
+        return {"shapes": self.shapes, "raw": self.raw}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self.attach()
+
+
+class EnvGroup:
+    """Some envs stepped one after another, with auto-reset, reading actions from and writing results
+    to rows `rows` of the step buffers; runs in a worker process or in the trainer."""
+
+    def __init__(self, make_env, legs: int, torque_limit: float, env_kwargs: dict[str, Any], seeds: list[int],
+                 buffers: StepBuffers, rows: slice) -> None:  # fmt: skip
         self.envs = [make_env(legs=legs, torque_limit=torque_limit, **env_kwargs) for _ in seeds]
-        self.seeds = seeds
+        self.seeds, self.buf, self.rows = seeds, buffers, rows
         self.stats = [EpisodeStats() for _ in seeds]
 
-    def reset(self) -> np.ndarray:
+    def reset(self) -> None:
         for s in self.stats:
             s.clear()
-        return np.stack([env.reset(seed=seed)[0] for env, seed in zip(self.envs, self.seeds)])
+        for i, (env, seed) in enumerate(zip(self.envs, self.seeds)):
+            self.buf.obs[self.rows.start + i] = env.reset(seed=seed)[0]
 
-    def step(self, actions: np.ndarray) -> StepResult:
-        k = len(self.envs)
-        obs = np.empty((k, self.envs[0].observation_space.shape[0]), np.float32)
-        final_obs = np.zeros_like(obs)
-        rew, term, trunc = np.zeros(k), np.zeros(k, bool), np.zeros(k, bool)
-        height = np.zeros(k)
-        episodes = []
-        for i, (env, a) in enumerate(zip(self.envs, actions)):
-            o, r, te, tr, info = env.step(a)
-            rew[i], term[i], trunc[i], height[i] = r, te, tr, info["jump_height"]
-            self.stats[i].add(r, info)
+    def step(self) -> list[dict[str, float]]:
+        """Step every env with its row of buffers.actions; returns the summaries of episodes that ended."""
+        b, episodes = self.buf, []
+        for i, env in enumerate(self.envs, start=self.rows.start):
+            o, r, te, tr, info = env.step(b.actions[i])
+            b.reward[i], b.terminated[i], b.truncated[i], b.jump_height[i] = r, te, tr, info["jump_height"]
+            stats = self.stats[i - self.rows.start]
+            stats.add(r, info)
             if te or tr:
-                final_obs[i] = o
-                episodes.append(self.stats[i].summary())
-                self.stats[i].clear()
+                b.final_obs[i] = o
+                episodes.append(stats.summary())
+                stats.clear()
                 o, _ = env.reset()
-            obs[i] = o
-        return StepResult(obs, rew, term, trunc, final_obs, height, episodes)
+            b.obs[i] = o
+        return episodes
 
-    def set_torque_limit(self, t: float) -> list[float]:
+    def set_torque_limit(self, t: float) -> None:
         for env in self.envs:
             env.set_torque_limit(t)
+
+    def torque_limits(self) -> list[float]:
         return [env.torque_limit for env in self.envs]
 
     def close(self) -> None:
@@ -410,76 +449,170 @@ class EnvGroup:
             env.close()
 
 
-def _worker(conn, make_env, legs: int, torque_limit: float, env_kwargs: dict[str, Any], seeds: list[int],
-            parent: int) -> None:  # fmt: skip
+STEP = b"s"  # "step group g" is STEP + bytes([g]); the answer: bytes([g]) + the pickled episodes, if any ended
+
+
+def _worker(conn, make_env, legs: int, torque_limit: float, env_kwargs: dict[str, Any],
+            groups: dict[int, tuple[list[int], slice]], buffers: StepBuffers, parent: int) -> None:  # fmt: skip
     # Ctrl-C, and SIGTERM sent to the whole process group (timeout, Slurm, kill -TERM -PGID), are the
     # trainer's to handle: it finishes the iteration with our help, checkpoints, and then closes us.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    group = EnvGroup(make_env, legs, torque_limit, env_kwargs, seeds)
+    mine = {g: EnvGroup(make_env, legs, torque_limit, env_kwargs, seeds, buffers, rows)
+            for g, (seeds, rows) in groups.items()}  # fmt: skip
+    busy = 0.0  # seconds spent stepping envs
     try:
         while True:
             while not conn.poll(1.0):
                 if os.getppid() != parent:  # the trainer was killed (kill -9): nobody will close us
                     return
-            cmd, data = conn.recv()
+            msg = conn.recv_bytes()
+            if msg[:1] == STEP:
+                t = time.perf_counter()
+                episodes = mine[msg[1]].step()
+                busy += time.perf_counter() - t
+                conn.send_bytes(msg[1:2] + (pickle.dumps(episodes) if episodes else b""))
+                continue
+            cmd, data = pickle.loads(msg)
             if cmd == "close":
                 break
-            conn.send(getattr(group, cmd)(*data))
+            if cmd == "busy_seconds":
+                conn.send(busy)
+            elif cmd == "set_torque_limit":  # no answer: it is queued between steps; see VecEnv.torque_limits
+                limit, groups = data
+                for g in groups:
+                    mine[g].set_torque_limit(limit)
+            else:
+                conn.send({g: getattr(group, cmd)() for g, group in mine.items()})
     except (EOFError, KeyboardInterrupt):
         pass
     finally:
-        group.close()
+        for group in mine.values():
+            group.close()
 
 
 class VecEnv:
-    """num_envs envs in num_workers + 1 groups: one group is stepped by the trainer process itself while
-    each worker process steps another, so no core waits for the others (measured: one env per
-    worker process loses a third of the throughput to pipe round trips). num_workers=0: all in-process."""
+    """num_envs envs in `num_groups` fixed groups, stepped by `num_workers` worker processes (0: by the
+    trainer itself, one group after another).
 
-    def __init__(self, num_envs: int, num_workers: int, legs: int, torque_limit: float, env_kwargs, seed: int,
-                 make_env=RangerJumpEnv):  # fmt: skip
-        chunks = [c.tolist() for c in np.array_split(np.arange(seed, seed + num_envs), num_workers + 1)]
-        self.local = EnvGroup(make_env, legs, torque_limit, env_kwargs, chunks[0])
-        self.single_observation_space = self.local.envs[0].observation_space
-        self.single_action_space = self.local.envs[0].action_space
-        self.num_envs = num_envs
-        self.splits = np.cumsum([len(c) for c in chunks])[:-1]
+    Double-buffered sampling: each worker owns several groups, so while the trainer computes the
+    actions of one group from its new observations, the worker is already stepping its next group,
+    and it never waits for the policy. Actions and results travel through shared memory
+    (StepBuffers); a pipe carries one byte per step.
+    """
+
+    def __init__(self, num_envs: int, num_groups: int, num_workers: int, legs: int, torque_limit: float, env_kwargs,
+                 seed: int, make_env=RangerJumpEnv) -> None:  # fmt: skip
+        probe = make_env(legs=legs, torque_limit=torque_limit, **env_kwargs)
+        self.single_observation_space, self.single_action_space = probe.observation_space, probe.action_space
+        probe.close()
+        self.num_envs, self.num_groups, self.num_workers = num_envs, num_groups, num_workers
+        bounds = np.cumsum([0] + [len(c) for c in np.array_split(np.arange(num_envs), num_groups)])
+        self.rows = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+        seeds = [list(range(seed + r.start, seed + r.stop)) for r in self.rows]
         ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-        self.conns, self.procs = [], []
-        for chunk in chunks[1:]:
+        self.buf = StepBuffers(num_envs, self.single_observation_space.shape[0], self.single_action_space.shape[0],
+                               ctx)  # fmt: skip
+        self.local: dict[int, EnvGroup] = {}
+        self.local_busy = 0.0
+        self.local_done: list[tuple[int, list[dict[str, float]]]] = []  # stepped in-process, not yet waited for
+        self.conns, self.procs, self.owner = [], [], {}
+        self.in_flight: dict[Any, int] = {}  # steps sent to a worker and not yet answered
+        if num_workers == 0:
+            self.local = {g: EnvGroup(make_env, legs, torque_limit, env_kwargs, seeds[g], self.buf, self.rows[g])
+                          for g in range(num_groups)}  # fmt: skip
+        for w in range(num_workers):  # worker w steps groups w, w + num_workers, ...
+            groups = {g: (seeds[g], self.rows[g]) for g in range(w, num_groups, num_workers)}
             parent, child = ctx.Pipe()
-            proc = ctx.Process(target=_worker, args=(child, make_env, legs, torque_limit, env_kwargs, chunk,
+            proc = ctx.Process(target=_worker, args=(child, make_env, legs, torque_limit, env_kwargs, groups, self.buf,
                                                      os.getpid()), daemon=True)  # fmt: skip
             proc.start()
             child.close()
             self.conns.append(parent)
             self.procs.append(proc)
+            self.owner.update(dict.fromkeys(groups, parent))
+            self.in_flight[parent] = 0
 
-    def _call(self, cmd: str, args: list[tuple]) -> list:
-        """Run cmd on every group: the workers start first, the local group runs meanwhile."""
-        for conn, a in zip(self.conns, args[1:]):
-            conn.send((cmd, a))
-        return [getattr(self.local, cmd)(*args[0]), *(conn.recv() for conn in self.conns)]
+    # --- double-buffered stepping: write buf.actions[rows[g]], step_async(g); wait_any() -> a group done
+    def step_async(self, g: int) -> None:
+        """Step group g with its rows of buf.actions (in-process: right now)."""
+        if g in self.local:
+            t = time.perf_counter()
+            self.local_done.append((g, self.local[g].step()))
+            self.local_busy += time.perf_counter() - t
+        else:
+            self.owner[g].send_bytes(STEP + bytes([g]))
+            self.in_flight[self.owner[g]] += 1
+
+    def wait_any(self) -> tuple[int, list[dict[str, float]]]:
+        """Wait until a group sent off by step_async has stepped, whichever comes first; its results are
+        then in its rows of the buffers. Returns (group, summaries of the episodes that ended)."""
+        if self.local_done:
+            return self.local_done.pop(0)
+        busy = [conn for conn, k in self.in_flight.items() if k]
+        if not busy:
+            raise RuntimeError("wait_any: no group is being stepped")
+        conn = busy[0] if len(busy) == 1 else multiprocessing.connection.wait(busy)[0]
+        msg = conn.recv_bytes()
+        self.in_flight[conn] -= 1
+        return msg[0], pickle.loads(msg[1:]) if len(msg) > 1 else []
+
+    # --- all groups at once
+    def _call_all(self, cmd: str, data=None) -> None:
+        for conn in self.conns:
+            conn.send((cmd, data))
 
     def reset(self) -> np.ndarray:
-        return np.concatenate(self._call("reset", [()] * (len(self.conns) + 1)))
+        self._call_all("reset")
+        for group in self.local.values():
+            group.reset()
+        for conn in self.conns:
+            conn.recv()
+        return self.buf.obs.copy()
 
     def step(self, actions: np.ndarray) -> StepResult:
-        out = self._call("step", [(part,) for part in np.split(actions, self.splits)])
-        arrays = [np.concatenate([o[k] for o in out]) for k in range(6)]
-        episodes = [e for o in out for e in o.episodes]
-        return StepResult(*arrays, episodes)
+        """Step every env once, all groups at a time: for tools and tests (the trainer overlaps groups)."""
+        self.buf.actions[:] = actions
+        self.buf.final_obs[:] = 0.0
+        for g in range(self.num_groups):
+            self.step_async(g)
+        done = dict(self.wait_any() for _ in range(self.num_groups))
+        episodes = [e for g in range(self.num_groups) for e in done[g]]
+        b = self.buf
+        return StepResult(b.obs.copy(), b.reward.copy(), b.terminated.copy(), b.truncated.copy(), b.final_obs.copy(),
+                          b.jump_height.copy(), episodes)  # fmt: skip
 
-    def set_torque_limit(self, t: float) -> list[float]:
-        """Every env's limit becomes t; returns the limits the envs report back."""
-        return [x for part in self._call("set_torque_limit", [(t,)] * (len(self.conns) + 1)) for x in part]
+    def set_torque_limit(self, t: float, groups: list[int] | None = None) -> None:
+        """From its next step on, every env of the groups (default: all) has limit t: the change is
+        queued behind the steps in flight."""
+        groups = range(self.num_groups) if groups is None else groups
+        for conn in self.conns:
+            mine = [g for g in groups if self.owner[g] is conn]
+            if mine:
+                conn.send(("set_torque_limit", (t, mine)))
+        for g in groups:
+            if g in self.local:
+                self.local[g].set_torque_limit(t)
+
+    def torque_limits(self) -> list[float]:
+        """Every env's limit, in env order; call it with no step in flight."""
+        self._call_all("torque_limits")
+        limits = {g: group.torque_limits() for g, group in self.local.items()}
+        for conn in self.conns:
+            limits.update(conn.recv())
+        return [x for g in range(self.num_groups) for x in limits[g]]
+
+    def busy_seconds(self) -> list[float]:
+        """Seconds each stepping process (the trainer itself when num_workers = 0) spent stepping envs."""
+        self._call_all("busy_seconds")
+        return [conn.recv() for conn in self.conns] if self.conns else [self.local_busy]
 
     def close(self) -> None:
-        self.local.close()
+        for group in self.local.values():
+            group.close()
         for conn in self.conns:
             try:
-                conn.send(("close", ()))
+                conn.send(("close", None))
             except (BrokenPipeError, OSError):
                 pass
         for proc in self.procs:
@@ -500,17 +633,27 @@ class RunningMeanStd(nn.Module):
 
     def update(self, x: torch.Tensor) -> None:
         x = x.double().reshape(-1, *self.mean.shape)
-        batch_mean, batch_var, n = x.mean(0), x.var(0, unbiased=False), x.shape[0]
-        delta, total = batch_mean - self.mean, self.count + n
-        self.mean += delta * n / total
-        self.var.copy_((self.var * self.count + batch_var * n + delta**2 * self.count * n / total) / total)
-        self.count.fill_(total)
+        mean, var, count = combine_moments(self.mean, self.var, self.count, x.mean(0), x.var(0, unbiased=False),
+                                           x.shape[0])  # fmt: skip
+        self.mean.copy_(mean)
+        self.var.copy_(var)
+        self.count.copy_(count)
+
+
+def combine_moments(mean, var, count, batch_mean, batch_var, n):
+    """Mean, variance and count of two samples together (Chan et al.'s parallel algorithm); works on
+    tensors, arrays and floats alike."""
+    delta, total = batch_mean - mean, count + n
+    return mean + delta * n / total, (var * count + batch_var * n + delta**2 * count * n / total) / total, total
 
 
 def layer_init(layer: nn.Linear, std: float = math.sqrt(2), bias: float = 0.0) -> nn.Linear:
     nn.init.orthogonal_(layer.weight, std)
     nn.init.constant_(layer.bias, bias)
     return layer
+
+
+LOG_SQRT_2PI = 0.5 * math.log(2 * math.pi)
 
 
 class Agent(nn.Module):
@@ -536,15 +679,41 @@ class Agent(nn.Module):
         z = (obs.double() - self.obs_rms.mean) / torch.sqrt(self.obs_rms.var + 1e-8)
         return z.clamp(-10.0, 10.0).float()
 
+    def rollout_actor(self):
+        """The deterministic part of the actor, normalisation included, as numpy arrays: the rollout
+        calls it for every env group at every step, and on a few rows torch spends about 6 us per
+        operation against numpy's 1. Same float32 weights: torch's means to within rounding (tested).
+        Returns act(raw_obs) -> (normalised obs, mean action)."""
+        mean = self.obs_rms.mean.numpy().copy()
+        std = np.sqrt(self.obs_rms.var.numpy() + 1e-8)
+        layers = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
+                  for m in self.actor_mean if isinstance(m, nn.Linear)]  # fmt: skip
+
+        def act(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            z = ((obs - mean) / std).clip(-10.0, 10.0).astype(np.float32)  # as normalize(): in float64
+            h = z
+            for i, (w, b) in enumerate(layers):
+                h = h @ w + b
+                if i < len(layers) - 1:
+                    h = np.tanh(h)
+            return z, h
+
+        return act
+
     def get_value(self, x: torch.Tensor) -> torch.Tensor:
         return self.critic(x)
 
     def get_action_and_value(self, x: torch.Tensor, action: torch.Tensor | None = None):
+        """(action, log-probability, entropy, value); samples an action when none is given. The
+        Gaussian's formulas written out: a torch Normal object costs more than the network here."""
         mean = self.actor_mean(x)
-        dist = Normal(mean, self.actor_logstd.expand_as(mean).exp())
+        log_std = self.actor_logstd.expand_as(mean)
+        std = log_std.exp()
         if action is None:
-            action = dist.sample()
-        return action, dist.log_prob(action).sum(1), dist.entropy().sum(1), self.critic(x)
+            action = mean + std * torch.randn_like(mean)
+        logprob = (-0.5 * ((action - mean) / std) ** 2 - log_std - LOG_SQRT_2PI).sum(1)
+        entropy = (0.5 + LOG_SQRT_2PI + log_std).sum(1)
+        return action, logprob, entropy, self.critic(x)
 
 
 # ============================================================================ checkpoints
@@ -774,8 +943,16 @@ def repair_logs(found: list[Path], global_step: int, args: Args, env_config: dic
         eval_log.add_sorted(missing)
 
 
-def train(args: Args, make_env=RangerJumpEnv) -> Path:
-    """Run PPO; `make_env` (RangerJumpEnv's signature) lets the tests train on a task whose answer is known."""
+# The trainer's seconds per phase. The rollout's are inside "trainer, rollout"; with num_workers = 0 the
+# trainer steps the envs itself, in "sending steps".
+TIMED_PHASES = ("trainer, rollout", "waiting for envs", "sending steps", "policy forward", "buffer copies",
+                "values and log-probs", "rewards and GAE", "PPO update", "logs and checkpoints")  # fmt: skip
+
+
+def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = None) -> Path:
+    """Run PPO; `make_env` (RangerJumpEnv's signature) lets the tests train on a task whose answer is known.
+    `timers`, if given, is filled with the trainer's seconds per phase (TIMED_PHASES) and, under
+    "env stepping", each stepping process's busy seconds (benchmark.py prints them)."""
     check_args(args)
     args.run_name = args.run_name or args.default_run_name()
     run_dir = Path(args.results_dir) / args.run_name
@@ -806,7 +983,6 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
     args.minibatch_size = args.batch_size // args.num_minibatches
     args.num_iterations = math.ceil(args.total_timesteps / args.batch_size)
     ckpt_dir.mkdir(parents=True, exist_ok=True)
-    auto_threads = args.update_threads is None and args.cpus == 0
     print(cpu_setup(args), flush=True)
     RUNS_DIR.mkdir(exist_ok=True)
     run_file = RUNS_DIR / f"{os.getpid()}.run"
@@ -830,15 +1006,16 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
     env_seed = args.seed * 1000
     if start_ckpt is not None:
         env_seed = int(np.random.SeedSequence([args.seed, first_iteration]).generate_state(1)[0]) % 2**31
-    envs = VecEnv(args.num_envs, args.num_workers, args.legs, limit, env_config, env_seed, make_env)
+    envs = VecEnv(args.num_envs, args.env_groups, args.num_workers, args.legs, limit, env_config, env_seed, make_env)
     obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
 
     agent = Agent(obs_dim, act_dim, args.hidden, args.init_log_std)
-    optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5, fused=True)
     ret_rms = RunningMeanStd(())
     if start_ckpt is not None:
         agent.load_state_dict(start_ckpt["agent"])
         optimizer.load_state_dict(start_ckpt["optimizer"])
+        optimizer.param_groups[0].update(fused=True, foreach=None)  # a checkpoint of an older version: unfused
         ret_rms.load_state_dict(start_ckpt["ret_rms"])
         torch.set_rng_state(start_ckpt["torch_rng"])
 
@@ -866,14 +1043,19 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
     if start_ckpt is not None:
         repair_logs(found, global_step, args, env_config, train_log, eval_log, make_env)
 
-    # storage for one rollout
-    obs_buf = torch.zeros((args.num_steps, args.num_envs, obs_dim))
-    raw_obs_buf = torch.zeros((args.num_steps, args.num_envs, obs_dim))
-    actions = torch.zeros((args.num_steps, args.num_envs, act_dim))
-    logprobs = torch.zeros((args.num_steps, args.num_envs))
-    rewards = torch.zeros((args.num_steps, args.num_envs))
-    dones = torch.zeros((args.num_steps, args.num_envs))
-    values = torch.zeros((args.num_steps, args.num_envs))
+    # storage for one rollout: what the policy saw and did (numpy; torch views of the same memory) ...
+    n, E = args.num_steps, args.num_envs
+    obs_np, raw_obs_np = np.zeros((n, E, obs_dim), np.float32), np.zeros((n, E, obs_dim), np.float32)
+    actions_np = np.zeros((n, E, act_dim), np.float32)
+    obs_buf, raw_obs_buf, actions = torch.from_numpy(obs_np), torch.from_numpy(raw_obs_np), torch.from_numpy(actions_np)
+    dones = torch.zeros((n, E))  # dones[t]: an episode ended just before step t
+    # ... and what the envs answered: turned into the training rewards once the rollout is complete
+    raw_rewards, heights = np.zeros((n, E)), np.zeros((n, E))
+    terminated, truncated = np.zeros((n, E), bool), np.zeros((n, E), bool)
+    final_obs = np.zeros((n, E, obs_dim), np.float32)
+    timers = {} if timers is None else timers
+    for phase in TIMED_PHASES:
+        timers.setdefault(phase, 0.0)
 
     if args.curriculum:
         what = f"curriculum {args.t_e:g} -> {args.t_a:g} N·m at {args.curriculum_steps:,} steps"
@@ -886,7 +1068,7 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
         flush=True,
     )
     stop = StopFlag()
-    next_obs_raw = torch.as_tensor(envs.reset())
+    envs.reset()
     next_done = torch.zeros(args.num_envs)
     # running discounted return of each env's episode, for the reward scale; a resumed run starts new
     # episodes (its envs are reseeded), so their returns start at 0 as well
@@ -898,64 +1080,133 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
     start_step = global_step
     next_save = (global_step // args.save_every + 1) * args.save_every
     tty = sys.stdout.isatty()
+    clock = time.perf_counter
+    b = envs.buf
 
+    def collect(t: int, g: int) -> None:
+        """Copy the results of group g's step t out of the shared buffers."""
+        t0 = clock()
+        rows = envs.rows[g]
+        raw_rewards[t, rows], heights[t, rows] = b.reward[rows], b.jump_height[rows]
+        terminated[t, rows], truncated[t, rows] = b.terminated[rows], b.truncated[rows]
+        if truncated[t, rows].any():
+            final_obs[t, rows] = b.final_obs[rows]
+        timers["buffer copies"] += clock() - t0
+
+    def send(t: int, g: int) -> None:
+        """Compute group g's actions for step t from its observations, and send the group off to step."""
+        t0 = clock()
+        rows = envs.rows[g]
+        raw_obs_np[t, rows] = b.obs[rows]
+        t1 = clock()
+        obs_np[t, rows], mean_action = actor(raw_obs_np[t, rows])
+        actions_np[t, rows] = mean_action + action_std * noise[t, rows]
+        t2 = clock()
+        b.actions[rows] = actions_np[t, rows]
+        if group_limit[g] != step_limit[t]:  # the curriculum switch, from exactly this step on
+            envs.set_torque_limit(step_limit[t], [g])
+            group_limit[g] = step_limit[t]
+        t3 = clock()
+        envs.step_async(g)
+        timers["sending steps"] += clock() - t3
+        timers["policy forward"] += t2 - t1
+        timers["buffer copies"] += (t1 - t0) + (t3 - t2)
+
+    group_limit = [limit] * args.env_groups  # the torque limit each group's envs have now
     try:
         for iteration in range(first_iteration, args.num_iterations + 1):
             if args.anneal_lr:
                 optimizer.param_groups[0]["lr"] = (1.0 - (iteration - 1) / args.num_iterations) * args.learning_rate
-            episodes, heights = [], []
             rollout_start = time.time()
-            for step in range(args.num_steps):
-                new_stage, new_limit = torque_limit_at(global_step, args)
-                if new_stage != stage:  # the curriculum switch: from this step on every env runs at T_A
-                    print(("\n" if tty else "") + f"stage {new_stage} from step {global_step:,}: torque limit "
-                          f"{limit:g} -> {new_limit:g} N·m", flush=True)  # fmt: skip
+            actor = agent.rollout_actor()  # the policy of this rollout: a = mean + std * noise
+            action_std = agent.actor_logstd.detach().exp().numpy()[0]
+            noise = torch.randn((n, E, act_dim)).numpy()
+            # the stage and torque limit of each step: the curriculum switches when global_step reaches
+            # curriculum_steps, for every env at the same step
+            stage_at = [torque_limit_at(global_step + t * E, args) for t in range(n)]
+            step_limit = [lim for _, lim in stage_at]
+            for t, (new_stage, new_limit) in enumerate(stage_at):
+                if new_stage != stage:
+                    print(("\n" if tty else "") + f"stage {new_stage} from step {global_step + t * E:,}: torque "
+                          f"limit {limit:g} -> {new_limit:g} N·m", flush=True)  # fmt: skip
                     stage, limit = new_stage, new_limit
-                    if set(envs.set_torque_limit(limit)) != {limit}:
-                        raise RuntimeError("an env did not take the new torque limit")
-                global_step += args.num_envs
-                raw_obs_buf[step] = next_obs_raw
-                obs_buf[step] = agent.normalize(next_obs_raw)
-                dones[step] = next_done
-                with torch.no_grad():
-                    action, logprob, _, value = agent.get_action_and_value(obs_buf[step])
-                values[step] = value.flatten()
-                actions[step] = action
-                logprobs[step] = logprob
-                result = envs.step(action.numpy())
-                r, term, trunc = result.reward, result.terminated, result.truncated
-                if args.norm_reward:
-                    disc_return = disc_return * args.gamma + r
-                    ret_rms.update(torch.as_tensor(disc_return))
-                    disc_return[term | trunc] = 0.0
-                    r = r / math.sqrt(ret_rms.var.item() + 1e-8)
-                # time-limit truncation is not a terminal state: bootstrap with the final observation's value
-                if trunc.any():
-                    with torch.no_grad():
-                        v_final = agent.get_value(agent.normalize(torch.as_tensor(result.final_obs[trunc]))).flatten()
-                    r[trunc] += args.gamma * v_final.numpy()
-                rewards[step] = torch.as_tensor(r, dtype=torch.float32)
-                next_obs_raw = torch.as_tensor(result.obs)
-                next_done = torch.as_tensor(term | trunc, dtype=torch.float32)
-                episodes += result.episodes
-                heights.append(result.jump_height)
+            global_step += n * E
+            # The rollout, double-buffered: each group's next step is computed and sent off as soon as
+            # its last one comes back, whichever group that is, so that no worker waits for another.
+            # The order of arrival changes no number: a group's actions depend only on its own
+            # observations and on the noise drawn above for every (step, env).
+            t0 = clock()
+            ended = []  # (step, group, episode summaries)
+            next_step = [1] * args.env_groups
+            for g in range(args.env_groups):
+                send(0, g)
+            running = args.env_groups
+            while running:
+                t1 = clock()
+                g, episodes_g = envs.wait_any()
+                timers["waiting for envs"] += clock() - t1
+                t = next_step[g] - 1
+                collect(t, g)
+                if episodes_g:
+                    ended.append((t, g, episodes_g))
+                if next_step[g] < n:
+                    send(next_step[g], g)
+                    next_step[g] += 1
+                else:
+                    running -= 1
+            episodes = [e for _, _, eps in sorted(ended, key=lambda x: x[:2]) for e in eps]
+            if stage_at[0] != stage_at[-1] and set(envs.torque_limits()) != {limit}:
+                raise RuntimeError("an env did not take the new torque limit")
+            rollout_end = time.time()
+            timers["trainer, rollout"] += clock() - t0
+
+            # log-probabilities and values of the rollout, in one batch: nothing above needed them
+            t0 = clock()
+            with torch.no_grad():
+                _, logprobs, _, values = agent.get_action_and_value(obs_buf.reshape(-1, obs_dim),
+                                                                    actions.reshape(-1, act_dim))  # fmt: skip
+            logprobs, values = logprobs.reshape(n, E), values.reshape(n, E)
+            timers["values and log-probs"] += clock() - t0
+            # the rewards PPO learns from: scaled by the running std of the discounted return, and
+            # at a time-limit truncation, which is not a terminal state, bootstrapped with the value
+            # of the final observation
+            t0 = clock()
+            done = terminated | truncated
+            r = raw_rewards.copy()
+            if args.norm_reward:  # ret_rms takes every step's discounted returns, as they come
+                m, v, c = (x.item() for x in (ret_rms.mean, ret_rms.var, ret_rms.count))
+                for t in range(n):
+                    disc_return = disc_return * args.gamma + raw_rewards[t]
+                    m, v, c = combine_moments(m, v, c, disc_return.mean(), disc_return.var(), E)
+                    disc_return[done[t]] = 0.0
+                    r[t] = raw_rewards[t] / math.sqrt(v + 1e-8)
+                ret_rms.mean.fill_(m), ret_rms.var.fill_(v), ret_rms.count.fill_(c)
+            next_obs_raw = torch.from_numpy(b.obs.copy())
+            with torch.no_grad():
+                if truncated.any():
+                    v_final = agent.get_value(agent.normalize(torch.from_numpy(final_obs[truncated]))).flatten()
+                    r[truncated] += args.gamma * v_final.numpy()
+                next_value = agent.get_value(agent.normalize(next_obs_raw)).flatten().numpy()
+            rewards = r.astype(np.float32)
+            dones[0] = next_done
+            dones[1:] = torch.from_numpy(done[:-1].astype(np.float32))
+            next_done = torch.from_numpy(done[-1].astype(np.float32))
+            # GAE
+            dones_np, values_np = dones.numpy(), values.numpy()
+            advantages = np.zeros((n, E), np.float32)
+            lastgaelam = 0.0
+            for t in reversed(range(n)):
+                nextnonterminal = 1.0 - (next_done.numpy() if t == n - 1 else dones_np[t + 1])
+                nextvalues = next_value if t == n - 1 else values_np[t + 1]
+                delta = rewards[t] + args.gamma * nextvalues * nextnonterminal - values_np[t]
+                advantages[t] = lastgaelam = delta + args.gamma * args.gae_lambda * nextnonterminal * lastgaelam
+            advantages = torch.from_numpy(advantages)
+            returns = advantages + values
+            timers["rewards and GAE"] += clock() - t0
 
             update_start = time.time()
-            threads = args.update_threads
-            if auto_threads:  # a run started beside this one since: leave it its share of the cores
-                threads = min(threads, max(1, len(os.sched_getaffinity(0)) // (1 + other_live_runs())))
-            torch.set_num_threads(threads)  # the workers are idle until the next rollout
-            # GAE
-            with torch.no_grad():
-                next_value = agent.get_value(agent.normalize(next_obs_raw)).reshape(1, -1)
-                advantages = torch.zeros_like(rewards)
-                lastgaelam = 0
-                for t in reversed(range(args.num_steps)):
-                    nextnonterminal = 1.0 - (next_done if t == args.num_steps - 1 else dones[t + 1])
-                    nextvalues = next_value if t == args.num_steps - 1 else values[t + 1]
-                    delta = rewards[t] + args.gamma * nextvalues * nextnonterminal - values[t]
-                    advantages[t] = lastgaelam = delta + args.gamma * args.gae_lambda * nextnonterminal * lastgaelam
-                returns = advantages + values
+            torch.set_num_threads(args.update_threads)  # the workers are idle until the next rollout
+            t0 = clock()
 
             b_obs = obs_buf.reshape(-1, obs_dim)
             b_logprobs = logprobs.reshape(-1)
@@ -1001,24 +1252,25 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
             agent.obs_rms.update(raw_obs_buf.reshape(-1, obs_dim))
 
             torch.set_num_threads(1)
+            timers["PPO update"] += clock() - t0
             update_seconds = time.time() - update_start
+            t_logs = clock()
             y_pred, y_true = b_values.numpy(), b_returns.numpy()
             var_y = np.var(y_true)
             explained_var = np.nan if var_y == 0 else 1 - np.var(y_true - y_pred) / var_y
             elapsed = time.time() - start_time
             sps = (global_step - start_step) / max(elapsed, 1e-9)
-            heights_arr = np.array(heights)
             row = {
                 "global_step": global_step, "iteration": iteration, "stage": stage, "torque_limit": limit,
                 "wall_time": round(elapsed, 2), "sps": round(sps, 1),
                 "episodic_return": mean_or_none([e["return"] for e in episodes]),
                 "episodic_length": mean_or_none([e["length"] for e in episodes]),
-                "jump_height_mean": float(heights_arr.mean()), "jump_height_max": float(heights_arr.max()),
+                "jump_height_mean": float(heights.mean()), "jump_height_max": float(heights.max()),
                 **{k: mean_or_none([e[k] for e in episodes]) for k in EpisodeStats.TERMS},
                 "learning_rate": optimizer.param_groups[0]["lr"], "value_loss": v_loss.item(),
                 "policy_loss": pg_loss.item(), "entropy": entropy_loss.item(), "approx_kl": approx_kl.item(),
                 "clip_frac": float(np.mean(clipfracs)), "explained_variance": float(explained_var),
-                "rollout_sps": round(args.batch_size / (update_start - rollout_start), 1),
+                "rollout_sps": round(args.batch_size / (rollout_end - rollout_start), 1),
                 "update_seconds": round(update_seconds, 3),
             }  # fmt: skip
             train_log.write(row)
@@ -1042,9 +1294,11 @@ def train(args: Args, make_env=RangerJumpEnv) -> Path:
                 state = checkpoint_state(agent, optimizer, ret_rms, global_step, iteration, stage, config)
                 save_and_test(state, ckpt_dir, agent, args, env_config, eval_log, writer, make_env)
                 next_save = (global_step // args.save_every + 1) * args.save_every
+            timers["logs and checkpoints"] += clock() - t_logs
             if stop.raised:
                 print(f"stopped at step {global_step:,}; continue with the same flags and --resume", flush=True)
                 break
+        timers["env stepping"] = envs.busy_seconds()
     finally:
         run_file.unlink(missing_ok=True)
         stop.restore()

@@ -64,59 +64,83 @@ def test_tiny_run_writes_every_file(tmp_path, legs, t_e):
             assert np.isfinite(float(r[col])), col
 
 
+class LimitRecordingEnv(ppo_jump.RangerJumpEnv):
+    """Records the torque limit of every step it takes (in-process runs only)."""
+
+    log: list[list[float]] = []
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.limits = []
+        LimitRecordingEnv.log.append(self.limits)
+
+    def step(self, action):
+        self.limits.append(self.torque_limit)
+        return super().step(action)
+
+
 def test_curriculum_switch_at_the_right_step_for_every_env(tmp_path, monkeypatch):
-    seen = {"steps": 0, "switch": []}
-    step, set_limit = ppo_jump.VecEnv.step, ppo_jump.VecEnv.set_torque_limit
-
-    def counting_step(self, actions):
-        seen["steps"] += self.num_envs
-        return step(self, actions)
-
-    def recording_set_limit(self, t):
-        limits = set_limit(self, t)
-        seen["switch"].append((seen["steps"], t, limits))
-        return limits
-
-    monkeypatch.setattr(ppo_jump.VecEnv, "step", counting_step)
-    monkeypatch.setattr(ppo_jump.VecEnv, "set_torque_limit", recording_set_limit)
-    args = tiny_args(tmp_path, t_e=120.0, t_a=40.0, curriculum_steps=1000, total_timesteps=2048, save_every=10**6)
-    run_dir = ppo_jump.train(args)
-    assert seen["switch"] == [(1000, 40.0, [40.0] * 4)]  # once, after exactly 1000 steps, every env
+    monkeypatch.setattr(LimitRecordingEnv, "log", [])
+    args = tiny_args(tmp_path, t_e=120.0, t_a=40.0, curriculum_steps=1000, total_timesteps=2048, save_every=10**6,
+                     env_groups=2)  # fmt: skip
+    run_dir = ppo_jump.train(args, make_env=LimitRecordingEnv)
+    trained = [limits for limits in LimitRecordingEnv.log if len(limits) == 512]  # the 4 training envs
+    assert len(trained) == 4
+    for limits in trained:  # 1000 steps = 250 steps of each of the 4 envs, then every env at T_A
+        assert limits == [120.0] * 250 + [40.0] * 262
     train = rows(run_dir / "train.csv")
     assert [(r["stage"], float(r["torque_limit"])) for r in train] == [("1", 120.0), ("2", 40.0), ("2", 40.0),
                                                                       ("2", 40.0)]  # fmt: skip
 
 
-def test_vec_env_workers_switch_every_env(tmp_path):
-    envs = ppo_jump.VecEnv(6, 2, 1, 100.0, {}, seed=0)
+def test_vec_env_workers_switch_every_env():
+    envs = ppo_jump.VecEnv(6, 3, 2, 1, 100.0, {}, seed=0)
     try:
         obs = envs.reset()
         assert obs.shape == (6, 75)
-        assert envs.set_torque_limit(33.0) == [33.0] * 6
+        envs.set_torque_limit(33.0)
         out = envs.step(np.zeros((6, 6), np.float32))
-        assert out[0].shape == (6, 75) and out[1].shape == (6,)
+        assert out.obs.shape == (6, 75) and out.reward.shape == (6,) and np.isfinite(out.reward).all()
+        assert envs.torque_limits() == [33.0] * 6
+        envs.set_torque_limit(20.0, [1])  # group 1 only: envs 2 and 3
+        assert envs.torque_limits() == [33.0, 33.0, 20.0, 20.0, 33.0, 33.0]
+        assert len(envs.busy_seconds()) == 2
     finally:
         envs.close()
 
 
-# ---------------------------------------------------------------- reproducibility
-def test_same_seed_same_train_csv(tmp_path):
-    dirs = []
-    for name in ("a", "b"):
-        args = tiny_args(tmp_path / name, num_workers=2, t_e=100.0, curriculum_steps=1024, total_timesteps=2048,
-                         save_every=1024)  # fmt: skip
-        dirs.append(ppo_jump.train(args))
+def test_the_rollout_actor_is_the_torch_actor():
+    torch.manual_seed(0)
+    agent = ppo_jump.Agent(75, 6)
+    agent.obs_rms.update(torch.randn(50, 75) * 3 + 1)
+    obs = (torch.randn(5, 75) * 4).numpy()
+    z, mean = agent.rollout_actor()(obs)
+    with torch.no_grad():
+        z_torch = agent.normalize(torch.from_numpy(obs))
+        mean_torch = agent.actor_mean(z_torch)
+    assert np.array_equal(z, z_torch.numpy())  # the same float64 arithmetic
+    np.testing.assert_allclose(mean, mean_torch.numpy(), rtol=0, atol=1e-6)
 
+
+# ---------------------------------------------------------------- reproducibility
+def test_same_seed_same_train_csv_whoever_steps_the_envs(tmp_path):
     def content(run_dir):
         return [
             {k: v for k, v in r.items() if k not in ppo_jump.WALL_CLOCK_COLUMNS} for r in rows(run_dir / "train.csv")
         ]
 
-    assert content(dirs[0]) == content(dirs[1])
-    assert rows(dirs[0] / "eval.csv") == rows(dirs[1] / "eval.csv")
-    other = ppo_jump.train(tiny_args(tmp_path / "c", seed=2, t_e=100.0, curriculum_steps=1024, total_timesteps=2048,
-                                     save_every=1024))  # fmt: skip
+    kw = dict(t_e=100.0, curriculum_steps=1024, total_timesteps=2048, save_every=1024)
+    # in the trainer, by two workers, by four: the order in which groups come back changes nothing
+    dirs = [ppo_jump.train(tiny_args(tmp_path / f"w{w}", num_workers=w, **kw)) for w in (0, 2, 4)]
+    for other in dirs[1:]:
+        assert content(other) == content(dirs[0])
+        assert rows(other / "eval.csv") == rows(dirs[0] / "eval.csv")
+    again = ppo_jump.train(tiny_args(tmp_path / "again", num_workers=2, **kw))
+    assert content(again) == content(dirs[0])
+    other = ppo_jump.train(tiny_args(tmp_path / "c", seed=2, **kw))
     assert content(other) != content(dirs[0])
+    groups = ppo_jump.train(tiny_args(tmp_path / "g", env_groups=2, **kw))  # another grouping: other numbers
+    assert content(groups) != content(dirs[0])
 
 
 # ---------------------------------------------------------------- interruption

@@ -131,9 +131,9 @@ def test_resumed_env_seeds_do_not_repeat_other_runs(monkeypatch, tmp_path):
     seen = {}
 
     class Recorder(ppo_jump.VecEnv):
-        def __init__(self, num_envs, num_workers, legs, limit, env_config, seed, make_env):
+        def __init__(self, num_envs, num_groups, num_workers, legs, limit, env_config, seed, make_env):
             seen.setdefault(tmp_path.name, []).append(seed)
-            super().__init__(num_envs, num_workers, legs, limit, env_config, seed, make_env)
+            super().__init__(num_envs, num_groups, num_workers, legs, limit, env_config, seed, make_env)
 
     monkeypatch.setattr(ppo_jump, "VecEnv", Recorder)
     ppo_jump.train(tiny_args(tmp_path, seed=1, total_timesteps=512, save_every=512))
@@ -198,7 +198,7 @@ def test_a_second_run_takes_its_share_of_the_cores(monkeypatch, tmp_path):
     monkeypatch.delenv("SLURM_CPUS_PER_TASK", raising=False)
     alone = ppo_jump.Args()
     assert "CPU budget 2" in ppo_jump.cpu_setup(alone)
-    assert (alone.num_workers, alone.update_threads) == (1, 2)
+    assert (alone.num_workers, alone.update_threads) == (2, 1)
     (tmp_path / f"{os.getppid()}.run").write_text("another run")  # a live process: pytest's parent
     (tmp_path / "999999999.run").write_text("a run that died without cleaning up")
     beside = ppo_jump.Args()
