@@ -31,7 +31,7 @@ from typing import Annotated, Any
 import numpy as np
 import tyro
 
-from ranger_env import SCRIPTED_JUMPS, RangerJumpEnv
+from ranger_env import SCRIPTED_JUMPS, RangerJumpEnv, pb  # pb: pybullet, imported without its banner
 
 # ============================================================================ one rollout, one flight
 MIN_FLIGHT_SECONDS = 0.06  # a flight shorter than this (3 control steps) is contact chatter, not a jump
@@ -48,6 +48,8 @@ class Trace:
     terminated: bool  # the rollout ended in a fall
     frames: dict[int, np.ndarray] = field(default_factory=dict)
     dt: float = 0.02  # s per control step
+    pelvis_xy: np.ndarray | None = None  # m, horizontal position of the pelvis, from the reset on (n + 1 rows)
+    pelvis_rpy: np.ndarray | None = None  # rad, roll, pitch, yaw of the pelvis, from the reset on (n + 1 rows)
 
 
 def rollout(env: Any, act: Callable[[np.ndarray], np.ndarray], steps: int, seed: int,
@@ -57,18 +59,80 @@ def rollout(env: Any, act: Callable[[np.ndarray], np.ndarray], steps: int, seed:
     obs, info = env.reset(seed=seed)
     start = float(info["foot_clearance"])
     heights, clearance, airborne, frames = [], [], [], {}
+    poses = [_pelvis_pose(info)]
     terminated = False
     for k in range(steps):
         obs, _, terminated, truncated, info = env.step(act(obs))
         heights.append(float(info["jump_height"]))
         clearance.append(float(info["foot_clearance"]))
         airborne.append(bool(info.get("airborne_all_step", info["airborne"])))
+        poses.append(_pelvis_pose(info))
         if render_all or k in render_at:
             frames[k] = env.render()
         if terminated or truncated:
             break
+    pose = np.array(poses, dtype=float).reshape(len(poses), -1)
+    xy, rpy = (pose[:, :2], pose[:, 2:]) if pose.shape[1] == 5 else (None, None)
     return Trace(start, np.array(heights), np.array(clearance), np.array(airborne, dtype=bool), bool(terminated),
-                 frames, float(env.control_dt))  # fmt: skip
+                 frames, float(env.control_dt), xy, rpy)  # fmt: skip
+
+
+def _pelvis_pose(info: dict[str, Any]) -> tuple[float, ...]:
+    """(x, y, roll, pitch, yaw) of the pelvis; () for an env whose info does not say."""
+    if "pelvis_position" not in info:
+        return ()
+    x, y, _ = info["pelvis_position"]
+    return (x, y, *pb.getEulerFromQuaternion(info["pelvis_orientation"]))
+
+
+# A jump in place, on the 3-D robot as on the planar one: the pelvis upright at the top of every
+# flight, its heading kept, and the robot where it started.
+MAX_APEX_TILT_DEG = 30.0  # pelvis roll and pitch at every flight's apex
+MAX_YAW_DRIFT_DEG = 45.0  # heading, against the start, over the whole test
+MAX_HORIZONTAL_DRIFT_M = 1.0  # pelvis, against the start, over the whole test
+MIN_FLIGHTS = 5
+
+
+def stability(trace: Trace) -> dict[str, float]:
+    """How much the pelvis tilts at the apex of the flights, and how far it turns and wanders over the rollout:
+    apex_tilt_deg (the largest |roll| or |pitch| at any flight's apex; 0 without a flight), yaw_drift_deg
+    and horizontal_drift_m (the largest change from the reset)."""
+    if trace.pelvis_rpy is None:
+        return {"apex_tilt_deg": math.nan, "yaw_drift_deg": math.nan, "horizontal_drift_m": math.nan}
+    tilt = 0.0
+    for takeoff, landing in find_flights(trace):
+        apex = takeoff + int(np.argmax(trace.heights[takeoff:landing]))
+        roll, pitch, _ = trace.pelvis_rpy[apex + 1]  # row 0 is the reset
+        tilt = max(tilt, abs(roll), abs(pitch))
+    yaw = np.unwrap(trace.pelvis_rpy[:, 2])
+    return {
+        "apex_tilt_deg": math.degrees(tilt),
+        "yaw_drift_deg": math.degrees(float(np.abs(yaw - yaw[0]).max())),
+        "horizontal_drift_m": float(np.linalg.norm(trace.pelvis_xy - trace.pelvis_xy[0], axis=1).max()),
+    }
+
+
+def describe_jump_test(result: dict[str, float]) -> str:
+    """One line: height, flights, fall, and the pelvis' tilt and drift."""
+    fell = "fell" if result["fell"] else "did not fall"
+    line = f"max jump height {result['max_jump_height']:.3f} m, {result['num_jumps']} jumps, {fell}"
+    if not math.isnan(result.get("apex_tilt_deg", math.nan)):
+        verdict = "a stable jump in place" if jumps_stably(result) else "not a stable jump in place"
+        line += (f"; pelvis tilt at apex {result['apex_tilt_deg']:.0f} deg, yaw drift {result['yaw_drift_deg']:.0f} "
+                 f"deg, horizontal drift {result['horizontal_drift_m']:.2f} m ({verdict})")  # fmt: skip
+    return line
+
+
+def jumps_stably(result: dict[str, float]) -> bool:
+    """The jump test's verdict on a jump in place: at least MIN_FLIGHTS flights, no fall, and the
+    pelvis within the tilt, yaw and horizontal drift limits above."""
+    return bool(
+        result["num_jumps"] >= MIN_FLIGHTS
+        and not result["fell"]
+        and result["apex_tilt_deg"] < MAX_APEX_TILT_DEG
+        and result["yaw_drift_deg"] < MAX_YAW_DRIFT_DEG
+        and result["horizontal_drift_m"] < MAX_HORIZONTAL_DRIFT_M
+    )
 
 
 def find_flights(trace: Trace, min_seconds: float = MIN_FLIGHT_SECONDS) -> list[tuple[int, int]]:
@@ -106,6 +170,7 @@ def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, 
         "airtime": _airtime(trace),
         "num_jumps": len(find_flights(trace)),
         "fell": int(trace.terminated),
+        **stability(trace),
     }
 
 
@@ -226,6 +291,9 @@ def robustness(checkpoint: str | Path, seeds: int = 5, seconds: float = 30.0, jo
     }
 
 
+STABILITY_FORMATS = (("apex_tilt_deg", ".0f"), ("yaw_drift_deg", ".0f"), ("horizontal_drift_m", ".2f"))
+
+
 def _span(xs: list[float], fmt: str) -> str:
     lo, hi = min(xs), max(xs)
     return format(lo, fmt) if format(lo, fmt) == format(hi, fmt) else f"{format(lo, fmt)} to {format(hi, fmt)}"
@@ -240,8 +308,9 @@ def report_markdown(report: dict[str, Any], command: str, commit: str) -> str:
         f"{report['seeds'][0]}-{report['seeds'][-1]}, per condition; everything else as the run was trained.",
         f"Command: `{command}`; commit {commit}; wall time {report['wall_seconds']:.0f} s.",
         "",
-        "| condition | max jump height [m] | vs nominal | foot clearance [m] | flights | fell |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| condition | max jump height [m] | vs nominal | foot clearance [m] | flights | fell | apex tilt [deg] "
+        "| yaw drift [deg] | horizontal drift [m] |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name, cond in report["conditions"].items():
         tests = cond["tests"]
@@ -250,7 +319,8 @@ def report_markdown(report: dict[str, Any], command: str, commit: str) -> str:
         lines.append(
             f"| {name} | {_span(h, '.3f')} | {_span([100 * r for r in rel], '+.1f')} % | "
             f"{_span([t['max_foot_clearance'] for t in tests], '.3f')} | "
-            f"{_span([t['num_jumps'] for t in tests], 'd')} | {sum(t['fell'] for t in tests)} of {len(tests)} |"
+            f"{_span([t['num_jumps'] for t in tests], 'd')} | {sum(t['fell'] for t in tests)} of {len(tests)} | "
+            + " | ".join(_span([t.get(k, math.nan) for t in tests], fmt) for k, fmt in STABILITY_FORMATS) + " |"
         )
     verdict = "passes" if report["passes"] else "does not pass"
     lines += [
@@ -454,8 +524,11 @@ def run_jump_test_command(args: JumpTestArgs) -> int:
         fell = sum(r["fell"] for r in results)
         jumps = [r["num_jumps"] for r in results]
         heights = [r["max_jump_height"] for r in results]
+        stable = sum(jumps_stably(r) for r in results)
         print(f"{len(results) - fell} of {len(results)} tests without a fall; flights {min(jumps)}-{max(jumps)}; "
-              f"max jump height {min(heights):.3f}-{max(heights):.3f} m")  # fmt: skip
+              f"max jump height {min(heights):.3f}-{max(heights):.3f} m; {stable} of {len(results)} stable jumps "
+              f"in place (>= {MIN_FLIGHTS} flights, no fall, apex tilt < {MAX_APEX_TILT_DEG:g} deg, yaw drift < "
+              f"{MAX_YAW_DRIFT_DEG:g} deg, horizontal drift < {MAX_HORIZONTAL_DRIFT_M:g} m)")  # fmt: skip
         return 0
     frames: list | None = [] if args.gif else None
     mode = "human" if args.gui else ("rgb_array" if args.gif else None)
@@ -465,6 +538,7 @@ def run_jump_test_command(args: JumpTestArgs) -> int:
     except ValueError as e:  # e.g. --gui without a display
         raise UsageError(str(e)) from None
     print(json.dumps({"checkpoint": str(args.checkpoint), "torque_limit": cfg["t_a"], **result}))
+    print(describe_jump_test(result))
     if args.gif and frames:
         save_gif(frames, 1.0 / env_config.get("control_hz", 50), args.gif)
         print(f"wrote {args.gif} ({len(frames)} frames)")

@@ -37,7 +37,7 @@ import torch
 import torch.nn as nn
 import tyro
 
-from evaluate import jump_test
+from evaluate import describe_jump_test, jump_test
 from ranger_env import ENV_ARGS, REWARD_TERMS, RangerJumpEnv, check_env_args, resolved_config
 
 
@@ -779,7 +779,7 @@ TRAIN_COLUMNS = [
     "update_seconds",
 ]  # fmt: skip
 EVAL_COLUMNS = ["global_step", "stage", "torque_limit", "max_jump_height", "max_foot_clearance", "airtime",
-                "num_jumps", "fell", "checkpoint"]  # fmt: skip
+                "num_jumps", "fell", "apex_tilt_deg", "yaw_drift_deg", "horizontal_drift_m", "checkpoint"]  # fmt: skip
 WALL_CLOCK_COLUMNS = {"wall_time", "sps", "rollout_sps", "update_seconds"}
 
 
@@ -914,9 +914,7 @@ def save_and_test(state: dict[str, Any], ckpt_dir: Path, agent: Agent, args: Arg
     if writer:
         for k, v in result.items():
             writer.add_scalar(f"eval/{k}", v, state["global_step"])
-    fell = "fell" if result["fell"] else "did not fall"
-    print(f"checkpoint {name}: jump test at {args.t_a:g} N·m: max jump height {result['max_jump_height']:.3f} m, "
-          f"{result['num_jumps']} jumps, {fell}", flush=True)  # fmt: skip
+    print(f"checkpoint {name}: jump test at {args.t_a:g} N·m: {describe_jump_test(result)}", flush=True)
 
 
 def repair_logs(found: list[Path], global_step: int, args: Args, env_config: dict[str, Any], train_log: CsvLog,

@@ -617,6 +617,8 @@ class RangerJumpEnv(gym.Env):
             "foot_clearance": self._foot_clearance([states[slot[f]] for f in self._feet]),
             "airborne": not contact.any(),
             "knee_height": min(states[slot[k]][4][2] for k in self._knees),
+            "pelvis_position": states[0][4],  # frame origin, world
+            "pelvis_orientation": states[0][5],  # quaternion (x, y, z, w), world
             "pelvis_velocity": states[0][6],
             "pelvis_angular_velocity": states[0][7],
             "torques": np.array(self._torques),

@@ -127,3 +127,43 @@ def test_command_line_errors_are_one_line(capsys: pytest.CaptureFixture[str]) ->
     assert "does not exist" in capsys.readouterr().err
     assert evaluate.main(["robustness", "/nonexistent.pt", "--seconds", "nan"]) == 2
     assert "--seconds" in capsys.readouterr().err
+
+
+def posed_trace(rpy: np.ndarray, xy: np.ndarray) -> evaluate.Trace:
+    heights = two_jumps(len(rpy) - 1)
+    return evaluate.Trace(0.0, heights, heights, heights > 0, False, pelvis_xy=xy, pelvis_rpy=rpy)
+
+
+def test_stability_reads_the_tilt_at_each_apex_and_the_drift_over_the_test():
+    n = 100
+    rpy, xy = np.zeros((n + 1, 3)), np.zeros((n + 1, 2))
+    apex_low, apex_high = 20 + int(np.argmax(two_jumps()[20:30])), 50 + int(np.argmax(two_jumps()[50:65]))
+    rpy[apex_low + 1, 0] = np.radians(12.0)  # rolled at the low hop's apex (row 0 is the reset)
+    rpy[apex_high + 1, 1] = np.radians(-25.0)  # pitched at the high jump's apex
+    rpy[apex_high + 2, 1] = np.radians(80.0)  # tilted more, but after the apex: not counted
+    # heading crosses +-180 degrees: 170 -> -170 is a turn of 20 degrees, not 340
+    rpy[:, 2] = np.radians(np.where(np.arange(n + 1) < 60, 170.0, -170.0))
+    xy[70] = (0.3, 0.4)  # 0.5 m away at one moment, back at the end
+    s = evaluate.stability(posed_trace(rpy, xy))
+    assert s["apex_tilt_deg"] == pytest.approx(25.0)
+    assert s["yaw_drift_deg"] == pytest.approx(20.0)
+    assert s["horizontal_drift_m"] == pytest.approx(0.5)
+    stable = {"num_jumps": 5, "fell": 0, **s}
+    assert evaluate.jumps_stably(stable)
+    assert not evaluate.jumps_stably({**stable, "num_jumps": 4})
+    assert not evaluate.jumps_stably({**stable, "apex_tilt_deg": 31.0})
+    assert not evaluate.jumps_stably({**stable, "yaw_drift_deg": 50.0})
+    assert not evaluate.jumps_stably({**stable, "horizontal_drift_m": 1.2})
+
+
+def test_the_jump_test_reports_stability_for_both_robots():
+    from ranger_env import STANDING_POSE_DEG, RangerJumpEnv
+
+    for legs in (1, 2):
+        env = RangerJumpEnv(legs=legs)
+        hold = env.action_for(STANDING_POSE_DEG, 1.0)
+        env.close()
+        r = evaluate.jump_test(lambda obs, hold=hold: hold, legs, 100.0, 1.0, {})
+        assert r["fell"] == 0 and r["num_jumps"] == 0
+        # standing still: upright, no turn, no wander (the reset noise moves it by millimetres)
+        assert r["apex_tilt_deg"] == 0.0 and r["yaw_drift_deg"] < 2.0 and r["horizontal_drift_m"] < 0.05
