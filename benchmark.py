@@ -206,11 +206,15 @@ def throughput(legs: int, rounds: int, seconds: float, iterations: int) -> None:
         trains.append(last["train_sps"])
         rollouts.append(last["rollout_sps"])
     ceiling, train, rollout = (float(np.median(x)) for x in (ceilings, trains, rollouts))
+    train_ratio = [t / c for t, c in zip(trains, ceilings)]  # each round against its own ceiling
+    rollout_ratio = [r / c for r, c in zip(rollouts, ceilings)]
     workers, groups, threads = last["setup"]
     print(f"{legs} leg(s): ceiling {ceiling:7,.0f} steps/s (2 processes x {num_envs // 2} envs); "
-          f"rollout only {rollout:7,.0f} ({rollout / ceiling:.0%}); "
-          f"training end to end {train:7,.0f} ({train / ceiling:.0%})")  # fmt: skip
-    print(f"    medians of {rounds} alternating rounds; ceilings {', '.join(f'{x:,.0f}' for x in ceilings)}; "
+          f"rollout only {rollout:7,.0f}; training end to end {train:7,.0f}")  # fmt: skip
+    print(f"    against the ceiling of the same round: rollout only {np.median(rollout_ratio):.0%} "
+          f"({', '.join(f'{x:.0%}' for x in rollout_ratio)}), training end to end {np.median(train_ratio):.0%} "
+          f"({', '.join(f'{x:.0%}' for x in train_ratio)})")  # fmt: skip
+    print(f"    {rounds} alternating rounds (medians above); ceilings {', '.join(f'{x:,.0f}' for x in ceilings)}; "
           f"training {', '.join(f'{x:,.0f}' for x in trains)}")  # fmt: skip
     print(f"    setup: {num_envs} envs in {groups} groups, {workers} env workers, {threads} update thread(s)")
     t, steps = last["timers"], last["steps"]
@@ -221,7 +225,11 @@ def throughput(legs: int, rounds: int, seconds: float, iterations: int) -> None:
     print(f"      env stepping, in each worker: {', '.join(f'{per_step(x) * len(busy):.0f}' for x in busy)} us "
           f"per env step it takes; busy {', '.join(f'{x / rollout_s:.0%}' for x in busy)} of the rollout")  # fmt: skip
     for name in ppo_jump.TIMED_PHASES:
-        print(f"      trainer, {name:24s} {per_step(t[name]):7.1f} us")
+        print(f"      trainer: {name:24s} {per_step(t[name]):7.1f} us")
+    after_rollout = ("values and log-probs", "rewards and GAE", "PPO update", "logs and checkpoints")
+    iteration = t["trainer, rollout"] + sum(t[name] for name in after_rollout)  # the rollout includes the rest
+    print(f"      the PPO update is {t['PPO update'] / iteration:.0%} of the trainer's time; while it runs the "
+          "env workers wait (the next rollout needs the updated policy)")  # fmt: skip
     print(f"      transport alone (no-physics envs): {bench_transport(legs):.0f} us per group step, "
           f"{bench_transport(legs) / (num_envs / groups):.1f} us per env step")  # fmt: skip
 
