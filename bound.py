@@ -1,0 +1,350 @@
+"""How high can the robot jump at all? An optimised open-loop jump per torque limit (CMA-ES).
+
+    python bound.py optimise --legs 1 --torque-limit 100            # 3 restarts -> results/bounds/
+    python bound.py optimise --legs 2 --torque-limit 50 --restarts 3 --max-evals 1500
+    python bound.py replay results/bounds/bound_1leg_100.json [--gif jump.gif]
+    python bound.py summary results/bounds                           # the table of every limit
+
+A jump is a crouch, a push and a landing, written as joint targets and torque shares through the
+env's own action interface (eq. (7)), so eq. (8), the motor model and every other setting of
+RangerJumpEnv hold exactly as for a policy. CMA-ES searches the 17 numbers of `JUMP_PARAMETERS`
+(in [0, 1], mapped onto the ranges there) for the highest apex of the first flight that lands
+without a fall within `WINDOW_SECONDS`, from reset seed 0. Several restarts from random starts
+that agree say that the optimum is not a lucky one; the best of them is "the bound": not a
+physical upper limit, but the highest open-loop jump we can find, the yardstick of a learned one.
+
+The best trajectory of each limit is saved as JSON (with its env settings, the optimiser's
+budget and its convergence curve) and replays, and films, like a checkpoint: evaluate.py's
+filmstrip and jump-test commands take it in place of a checkpoint.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import shlex
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+import tyro
+
+from ranger_env import STANDING_POSE_DEG, RangerJumpEnv, check_env_args, resolved_config
+
+# name -> (low, high) of each parameter; angles in degrees of (HFE, KFE, APD), shares of T_max,
+# times in seconds. Both legs of the two-legged robot do the same (HAA held at 0).
+JUMP_PARAMETERS: dict[str, tuple[float, float]] = {
+    "crouch_seconds": (0.1, 0.6),  # standing -> crouch pose, linearly
+    "hold_seconds": (0.0, 0.3),  # crouch pose held
+    "push_seconds": (0.05, 0.3),  # push pose, at the push shares
+    "crouch_hfe": (0.0, 80.0), "crouch_kfe": (-110.0, -10.0), "crouch_apd": (0.0, 80.0),
+    "crouch_share": (0.2, 1.0),
+    "push_hfe": (-30.0, 40.0), "push_kfe": (-30.0, 0.0), "push_apd": (-60.0, 20.0),
+    "push_share_hfe": (0.2, 1.0), "push_share_kfe": (0.2, 1.0), "push_share_apd": (0.2, 1.0),
+    "land_hfe": (0.0, 60.0), "land_kfe": (-100.0, -10.0), "land_apd": (0.0, 60.0),
+    "land_share": (0.2, 1.0),
+}  # fmt: skip
+WINDOW_SECONDS = 2.5  # the jump must have landed, and not fallen, by then
+FALL_PENALTY = 1.0  # m: a jump that falls, or has not landed, scores its apex minus this
+
+
+def decode(x: np.ndarray) -> dict[str, float]:
+    """Parameters in [0, 1] -> named physical values."""
+    return {name: lo + float(np.clip(v, 0.0, 1.0)) * (hi - lo) for (name, (lo, hi)), v in
+            zip(JUMP_PARAMETERS.items(), x)}  # fmt: skip
+
+
+def jump_action(env: RangerJumpEnv, p: dict[str, float], t: float) -> np.ndarray:
+    """The action of the open-loop jump `p` at time t [s] after the reset."""
+    stand = np.array(STANDING_POSE_DEG)
+    crouch = np.array([p["crouch_hfe"], p["crouch_kfe"], p["crouch_apd"]])
+    t1 = p["crouch_seconds"]
+    t2 = t1 + p["hold_seconds"]
+    t3 = t2 + p["push_seconds"]
+    if t < t1:
+        return env.action_for(stand + (crouch - stand) * t / t1, p["crouch_share"])
+    if t < t2:
+        return env.action_for(crouch, p["crouch_share"])
+    if t < t3:
+        share = [p["push_share_hfe"], p["push_share_kfe"], p["push_share_apd"]]
+        if len(env._joints) == 8:  # two legs: (HAA, HFE, KFE, APD) per leg, HAA held firmly at 0
+            share = [1.0, *share] * 2
+        return env.action_for((p["push_hfe"], p["push_kfe"], p["push_apd"]), share)
+    return env.action_for((p["land_hfe"], p["land_kfe"], p["land_apd"]), p["land_share"])
+
+
+def open_loop_policy(env: RangerJumpEnv, p: dict[str, float]):
+    """act(obs) for evaluate.rollout: the jump, clocked by its own calls (one per control step)."""
+    clock = {"k": 0}
+
+    def act(_obs: np.ndarray) -> np.ndarray:
+        a = jump_action(env, p, clock["k"] * env.control_dt)
+        clock["k"] += 1
+        return a
+
+    return act
+
+
+def evaluate_jump(p: dict[str, float], legs: int, torque_limit: float, env_config: dict[str, Any],
+                  seed: int = 0) -> dict[str, float]:  # fmt: skip
+    """Apex of the first flight [m], whether it landed without a fall within the window, and the score."""
+    from evaluate import find_flights, rollout
+
+    env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_config)
+    trace = rollout(env, open_loop_policy(env, p), int(round(WINDOW_SECONDS / env.control_dt)), seed)
+    env.close()
+    flights = find_flights(trace)
+    if flights:
+        takeoff, landing = flights[0]
+        apex = float(trace.heights[takeoff:landing].max())
+    else:
+        apex = max(0.0, float(trace.heights.max(initial=0.0)))
+    landed = bool(flights) and not trace.terminated
+    return {"apex": apex, "landed": landed, "score": apex - (0.0 if landed else FALL_PENALTY)}
+
+
+def optimise(legs: int, torque_limit: float, env_config: dict[str, Any], seed: int, max_evals: int,
+             popsize: int | None = None, log=None) -> dict[str, Any]:  # fmt: skip
+    """One CMA-ES run from a random start; returns its best jump and its convergence curve."""
+    import cma
+
+    rng = np.random.default_rng(seed)
+    x0 = rng.uniform(0.2, 0.8, len(JUMP_PARAMETERS))
+    opts = {"bounds": [0.0, 1.0], "seed": seed + 1, "maxfevals": max_evals, "verbose": -9}
+    if popsize:
+        opts["popsize"] = popsize
+    es = cma.CMAEvolutionStrategy(x0.tolist(), 0.25, opts)
+    best: dict[str, Any] = {"score": -math.inf}
+    curve, evals, start = [], 0, time.time()
+    while not es.stop():
+        xs = es.ask()
+        results = [evaluate_jump(decode(np.array(x)), legs, torque_limit, env_config) for x in xs]
+        es.tell(xs, [-r["score"] for r in results])  # CMA-ES minimises
+        evals += len(xs)
+        for x, r in zip(xs, results):
+            if r["score"] > best["score"]:
+                best = {**r, "x": [float(v) for v in x]}
+        curve.append({"evaluations": evals, "best_apex": best["apex"] if best["landed"] else None,
+                      "best_score": best["score"]})  # fmt: skip
+        if log:
+            log(f"restart {seed}: {evals} evaluations, best {best['apex']:.3f} m "
+                f"({'landed' if best['landed'] else 'not landed'})")  # fmt: skip
+    return {"seed": seed, "best": best, "evaluations": evals, "wall_seconds": round(time.time() - start, 1),
+            "curve": curve}  # fmt: skip
+
+
+def _restart(job: tuple) -> dict[str, Any]:
+    legs, torque_limit, env_config, seed, max_evals, popsize = job
+    return optimise(legs, torque_limit, env_config, seed, max_evals, popsize,
+                    log=lambda s: print(s, file=sys.stderr, flush=True))  # fmt: skip
+
+
+# ============================================================================ files
+def bound_path(out_dir: Path, legs: int, torque_limit: float) -> Path:
+    return Path(out_dir) / f"bound_{legs}leg_{torque_limit:g}.json"
+
+
+def load_bound(path: str | Path) -> dict[str, Any]:
+    path = Path(path)
+    if not path.is_file():
+        raise UsageError(f"bound file {path} does not exist")
+    try:
+        data = json.loads(path.read_text())
+        _ = data["legs"], data["torque_limit"], data["env_config"], data["params"]
+    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise UsageError(f"{path} is not a bound.py trajectory ({type(e).__name__}: {e})") from None
+    return data
+
+
+def load_bounds(folder: str | Path) -> dict[tuple[int, float], float]:
+    """(legs, torque limit) -> the bound's apex [m], for every bound file in `folder`."""
+    out = {}
+    for path in sorted(Path(folder).glob("bound_*leg_*.json")):
+        try:
+            data = load_bound(path)
+        except UsageError:
+            continue
+        out[(int(data["legs"]), float(data["torque_limit"]))] = float(data["apex"])
+    return out
+
+
+class UsageError(Exception):
+    """A mistake of the user's: printed as one line, exit code 2."""
+
+
+# ============================================================================ command line
+@dataclass
+class OptimiseArgs:
+    """Find the bound of one robot and torque limit: CMA-ES restarts, best one saved as JSON."""
+
+    legs: int = 1
+    """1 or 2"""
+    torque_limit: float = 100.0
+    """T_max [N·m]"""
+    restarts: int = 3
+    """independent CMA-ES runs from random starts (seeds 0 .. N-1)"""
+    max_evals: int = 1200
+    """evaluations (simulated jumps) per restart"""
+    popsize: int | None = None
+    """CMA-ES population; default: CMA-ES's own for 17 parameters (12)"""
+    jobs: int = 1
+    """restarts run in parallel processes"""
+    env_kwargs: str = "{}"
+    """JSON object of RangerJumpEnv arguments that differ from the defaults (as ppo_jump.py's)"""
+    out_dir: Path = Path("results/bounds")
+    """where bound_<legs>leg_<limit>.json is written"""
+
+
+@dataclass
+class ReplayArgs:
+    """Replay a saved jump: its apex from reset seeds 0-4 and at finer solves; optionally a GIF."""
+
+    path: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="BOUND_JSON")]
+    """a file written by `bound.py optimise`"""
+    gif: Path | None = None
+    """save the jump as a GIF here"""
+
+
+@dataclass
+class SummaryArgs:
+    """The bounds of a folder as a table."""
+
+    folder: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="FOLDER")] = Path("results/bounds")
+
+
+def env_config_for(legs: int, torque_limit: float, env_kwargs: str) -> dict[str, Any]:
+    try:
+        kwargs = json.loads(env_kwargs)
+        if not isinstance(kwargs, dict):
+            raise ValueError("not a JSON object")
+        args = {**resolved_config({}), **kwargs, "legs": legs, "torque_limit": torque_limit}
+        check_env_args(args)
+    except ValueError as e:
+        raise UsageError(f"--env-kwargs / --legs / --torque-limit: {e}") from None
+    return {k: v for k, v in resolved_config(args).items() if k not in ("legs", "torque_limit", "render_mode")}
+
+
+def run_optimise(args: OptimiseArgs) -> int:
+    import ppo_jump
+
+    if args.legs not in (1, 2):
+        raise UsageError(f"--legs must be 1 or 2, got {args.legs}")
+    if not (math.isfinite(args.torque_limit) and args.torque_limit > 0):
+        raise UsageError(f"--torque-limit must be > 0 N·m, got {args.torque_limit}")
+    for name in ("restarts", "max_evals", "jobs"):
+        if getattr(args, name) < 1:
+            raise UsageError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    env_config = env_config_for(args.legs, args.torque_limit, args.env_kwargs)
+    start = time.time()
+    jobs = [(args.legs, args.torque_limit, env_config, seed, args.max_evals, args.popsize)
+            for seed in range(args.restarts)]  # fmt: skip
+    if args.jobs > 1:
+        with mp.get_context("spawn").Pool(min(args.jobs, args.restarts)) as pool:
+            runs = pool.map(_restart, jobs)
+    else:
+        runs = [_restart(job) for job in jobs]
+    landed = [r for r in runs if r["best"]["landed"]]
+    if not landed:
+        print(f"no restart found a jump that lands without a fall ({args.restarts} restarts)", file=sys.stderr)
+        return 1
+    best = max(landed, key=lambda r: r["best"]["apex"])
+    apexes = [r["best"]["apex"] for r in landed]
+    spread = (max(apexes) - min(apexes)) / max(apexes)
+    p = decode(np.array(best["best"]["x"]))
+    data = {
+        "legs": args.legs, "torque_limit": args.torque_limit, "apex": best["best"]["apex"], "params": p,
+        "x": best["best"]["x"], "env_config": env_config, "window_seconds": WINDOW_SECONDS,
+        "restarts": [{"seed": r["seed"], "apex": r["best"]["apex"], "landed": r["best"]["landed"],
+                      "evaluations": r["evaluations"], "wall_seconds": r["wall_seconds"], "curve": r["curve"]}
+                     for r in runs],
+        "spread": spread, "wall_seconds": round(time.time() - start, 1),
+        "command": "python " + shlex.join(sys.argv), "git_commit": ppo_jump.git_commit(),
+    }  # fmt: skip
+    path = bound_path(args.out_dir, args.legs, args.torque_limit)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1) + "\n")
+    tmp.replace(path)
+    print(f"{args.legs} leg(s) at {args.torque_limit:g} N·m: bound {data['apex']:.3f} m; restarts "
+          f"{', '.join(f'{a:.3f}' for a in apexes)} m ({len(landed)} of {len(runs)} landed), spread {spread:.1%}; "
+          f"{sum(r['evaluations'] for r in runs)} evaluations, {data['wall_seconds']:.0f} s; wrote {path}")  # fmt: skip
+    return 0
+
+
+def replay(data: dict[str, Any], seeds: range = range(5)) -> dict[str, Any]:
+    """The saved jump again: apex and landing from reset seeds `seeds`, and at finer solves from seed 0."""
+    legs, limit, cfg, p = data["legs"], data["torque_limit"], data["env_config"], data["params"]
+    out = {"seeds": {s: evaluate_jump(p, legs, limit, cfg, seed=s) for s in seeds}}
+    finer = {"2x physics rate": {"physics_hz": 2 * cfg["physics_hz"]},
+             "5x solver iterations": {"solver_iterations": 5 * cfg["solver_iterations"]}}  # fmt: skip
+    out["finer"] = {name: evaluate_jump(p, legs, limit, {**cfg, **o}) for name, o in finer.items()}
+    return out
+
+
+def run_replay(args: ReplayArgs) -> int:
+    data = load_bound(args.path)
+    r = replay(data)
+    for s, res in r["seeds"].items():
+        print(f"reset seed {s}: apex {res['apex']:.3f} m, {'landed' if res['landed'] else 'did NOT land'}")
+    for name, res in r["finer"].items():
+        rel = res["apex"] / data["apex"] - 1 if data["apex"] > 0 else math.nan
+        print(f"{name}: apex {res['apex']:.3f} m ({rel:+.1%}), {'landed' if res['landed'] else 'did NOT land'}")
+    if args.gif:
+        from evaluate import rollout, save_gif
+
+        env = RangerJumpEnv(legs=data["legs"], torque_limit=data["torque_limit"], render_mode="rgb_array",
+                            **data["env_config"])  # fmt: skip
+        trace = rollout(env, open_loop_policy(env, data["params"]), int(WINDOW_SECONDS / env.control_dt), 0,
+                        render_all=True)  # fmt: skip
+        env.close()
+        save_gif([trace.frames[k] for k in sorted(trace.frames)], trace.dt, args.gif)
+        print(f"wrote {args.gif}")
+    return 0
+
+
+def summary_lines(folder: Path) -> list[str]:
+    lines = ["| robot | torque limit | bound (apex) | restarts | spread | evaluations | wall time |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for path in sorted(Path(folder).glob("bound_*leg_*.json"), key=lambda p: (p.name.split("leg")[0], len(p.name),
+                                                                              p.name)):  # fmt: skip
+        d = load_bound(path)
+        restarts = ", ".join(f"{r['apex']:.3f}" + ("" if r["landed"] else " (fell)") for r in d["restarts"])
+        evals = sum(r["evaluations"] for r in d["restarts"])
+        robot = "one leg" if d["legs"] == 1 else "two legs"
+        lines.append(f"| {robot} | {d['torque_limit']:g} N·m | {d['apex']:.3f} m | {restarts} | {d['spread']:.1%} | "
+                     f"{evals:,} | {d['wall_seconds'] / 60:.0f} min |")  # fmt: skip
+    return lines
+
+
+def run_summary(args: SummaryArgs) -> int:
+    print("\n".join(summary_lines(args.folder)))
+    return 0
+
+
+COMMANDS = {"optimise": (OptimiseArgs, run_optimise), "replay": (ReplayArgs, run_replay),
+            "summary": (SummaryArgs, run_summary)}  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] not in COMMANDS:
+        print(__doc__)
+        if argv and argv[0] not in ("-h", "--help"):
+            print(f"error: the first argument must be one of {', '.join(COMMANDS)}, got {argv[0]!r}", file=sys.stderr)
+            return 2
+        return 0
+    cls, fn = COMMANDS[argv[0]]
+    args = tyro.cli(cls, args=argv[1:], prog=f"bound.py {argv[0]}", description=cls.__doc__)
+    try:
+        return fn(args)
+    except UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
