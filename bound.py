@@ -48,6 +48,14 @@ JUMP_PARAMETERS: dict[str, tuple[float, float]] = {
     "land_hfe": (0.0, 60.0), "land_kfe": (-100.0, -10.0), "land_apd": (0.0, 60.0),
     "land_share": (0.2, 1.0),
 }  # fmt: skip
+# ranger_env.scripted_jump, the hand-written crouch jump, in these parameters: what the bound must beat
+SCRIPTED_PARAMS = {
+    "crouch_seconds": 0.4, "hold_seconds": 0.3, "push_seconds": 0.2,
+    "crouch_hfe": 40.0, "crouch_kfe": -80.0, "crouch_apd": 40.0, "crouch_share": 0.5,
+    "push_hfe": 0.0, "push_kfe": 0.0, "push_apd": -30.0,
+    "push_share_hfe": 0.5, "push_share_kfe": 1.0, "push_share_apd": 1.0,
+    "land_hfe": 10.0, "land_kfe": -20.0, "land_apd": 10.0, "land_share": 0.5,
+}  # fmt: skip
 WINDOW_SECONDS = 2.5  # the jump must have landed, and not fallen, by then
 FALL_PENALTY = 1.0  # m: a jump that falls, or has not landed, scores its apex minus this
 
@@ -77,16 +85,24 @@ def jump_action(env: RangerJumpEnv, p: dict[str, float], t: float) -> np.ndarray
     return env.action_for((p["land_hfe"], p["land_kfe"], p["land_apd"]), p["land_share"])
 
 
-def open_loop_policy(env: RangerJumpEnv, p: dict[str, float]):
-    """act(obs) for evaluate.rollout: the jump, clocked by its own calls (one per control step)."""
-    clock = {"k": 0}
+class OpenLoopJump:
+    """The jump as a policy for evaluate.rollout: act(obs) ignores obs and keeps its own clock (one
+    call per control step); rollout calls reset() at the start of every rollout."""
 
-    def act(_obs: np.ndarray) -> np.ndarray:
-        a = jump_action(env, p, clock["k"] * env.control_dt)
-        clock["k"] += 1
+    def __init__(self, env: RangerJumpEnv, p: dict[str, float]) -> None:
+        self.env, self.p, self.k = env, p, 0
+
+    def reset(self) -> None:
+        self.k = 0
+
+    def __call__(self, _obs: np.ndarray) -> np.ndarray:
+        a = jump_action(self.env, self.p, self.k * self.env.control_dt)
+        self.k += 1
         return a
 
-    return act
+
+def open_loop_policy(env: RangerJumpEnv, p: dict[str, float]) -> OpenLoopJump:
+    return OpenLoopJump(env, p)
 
 
 def evaluate_jump(p: dict[str, float], legs: int, torque_limit: float, env_config: dict[str, Any],
@@ -160,18 +176,6 @@ def load_bound(path: str | Path) -> dict[str, Any]:
     return data
 
 
-def load_bounds(folder: str | Path) -> dict[tuple[int, float], float]:
-    """(legs, torque limit) -> the bound's apex [m], for every bound file in `folder`."""
-    out = {}
-    for path in sorted(Path(folder).glob("bound_*leg_*.json")):
-        try:
-            data = load_bound(path)
-        except UsageError:
-            continue
-        out[(int(data["legs"]), float(data["torque_limit"]))] = float(data["apex"])
-    return out
-
-
 class UsageError(Exception):
     """A mistake of the user's: printed as one line, exit code 2."""
 
@@ -239,6 +243,7 @@ def run_optimise(args: OptimiseArgs) -> int:
         if getattr(args, name) < 1:
             raise UsageError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     env_config = env_config_for(args.legs, args.torque_limit, args.env_kwargs)
+    commit = ppo_jump.git_commit()  # the code that runs, not the one there at the end
     start = time.time()
     jobs = [(args.legs, args.torque_limit, env_config, seed, args.max_evals, args.popsize)
             for seed in range(args.restarts)]  # fmt: skip
@@ -255,21 +260,24 @@ def run_optimise(args: OptimiseArgs) -> int:
     apexes = [r["best"]["apex"] for r in landed]
     spread = (max(apexes) - min(apexes)) / max(apexes)
     p = decode(np.array(best["best"]["x"]))
+    scripted = evaluate_jump(SCRIPTED_PARAMS, args.legs, args.torque_limit, env_config)
     data = {
         "legs": args.legs, "torque_limit": args.torque_limit, "apex": best["best"]["apex"], "params": p,
+        "scripted_jump": scripted,
         "x": best["best"]["x"], "env_config": env_config, "window_seconds": WINDOW_SECONDS,
         "restarts": [{"seed": r["seed"], "apex": r["best"]["apex"], "landed": r["best"]["landed"],
                       "evaluations": r["evaluations"], "wall_seconds": r["wall_seconds"], "curve": r["curve"]}
                      for r in runs],
         "spread": spread, "wall_seconds": round(time.time() - start, 1),
-        "command": "python " + shlex.join(sys.argv), "git_commit": ppo_jump.git_commit(),
+        "command": "python " + shlex.join(sys.argv), "git_commit": commit,
     }  # fmt: skip
     path = bound_path(args.out_dir, args.legs, args.torque_limit)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(data, indent=1) + "\n")
     tmp.replace(path)
-    print(f"{args.legs} leg(s) at {args.torque_limit:g} N·m: bound {data['apex']:.3f} m; restarts "
+    print(f"{args.legs} leg(s) at {args.torque_limit:g} N·m: bound {data['apex']:.3f} m (the scripted crouch jump: "
+          f"{scripted['apex']:.3f} m, {'landed' if scripted['landed'] else 'fell'}); restarts "
           f"{', '.join(f'{a:.3f}' for a in apexes)} m ({len(landed)} of {len(runs)} landed), spread {spread:.1%}; "
           f"{sum(r['evaluations'] for r in runs)} evaluations, {data['wall_seconds']:.0f} s; wrote {path}")  # fmt: skip
     return 0
@@ -307,16 +315,18 @@ def run_replay(args: ReplayArgs) -> int:
 
 
 def summary_lines(folder: Path) -> list[str]:
-    lines = ["| robot | torque limit | bound (apex) | restarts | spread | evaluations | wall time |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    lines = ["| robot | torque limit | bound (apex) | restarts | spread | scripted crouch jump | evaluations | "
+             "wall time |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
     for path in sorted(Path(folder).glob("bound_*leg_*.json"), key=lambda p: (p.name.split("leg")[0], len(p.name),
                                                                               p.name)):  # fmt: skip
         d = load_bound(path)
         restarts = ", ".join(f"{r['apex']:.3f}" + ("" if r["landed"] else " (fell)") for r in d["restarts"])
         evals = sum(r["evaluations"] for r in d["restarts"])
         robot = "one leg" if d["legs"] == 1 else "two legs"
+        s = d.get("scripted_jump") or {}
+        scripted = f"{s['apex']:.3f} m" + ("" if s.get("landed") else " (fell)") if s else "-"
         lines.append(f"| {robot} | {d['torque_limit']:g} N·m | {d['apex']:.3f} m | {restarts} | {d['spread']:.1%} | "
-                     f"{evals:,} | {d['wall_seconds'] / 60:.0f} min |")  # fmt: skip
+                     f"{scripted} | {evals:,} | {d['wall_seconds'] / 60:.0f} min |")  # fmt: skip
     return lines
 
 

@@ -54,7 +54,10 @@ class Trace:
 
 def rollout(env: Any, act: Callable[[np.ndarray], np.ndarray], steps: int, seed: int,
             render_at: Container[int] = (), render_all: bool = False) -> Trace:  # fmt: skip
-    """Run `act` for up to `steps` control steps (until a fall or the env's time limit)."""
+    """Run `act` for up to `steps` control steps (until a fall or the env's time limit). A policy
+    with a reset() method (an open-loop trajectory, which keeps a clock) is reset first."""
+    if hasattr(act, "reset"):
+        act.reset()
     env.watch_substep_contacts = True  # flights see every physics substep, not only the 50 Hz samples
     obs, info = env.reset(seed=seed)
     start = float(info["foot_clearance"])
@@ -480,8 +483,20 @@ class UsageError(Exception):
 
 
 def _policy(checkpoint: Path):
+    """(act, config, env_config) of a checkpoint, or of an open-loop jump saved by bound.py (.json)."""
     import ppo_jump
 
+    if checkpoint.suffix == ".json":
+        import bound
+
+        try:
+            data = bound.load_bound(checkpoint)
+        except bound.UsageError as e:
+            raise UsageError(str(e)) from None
+        env_config = dict(data["env_config"])
+        mapping = RangerJumpEnv(legs=data["legs"], torque_limit=data["torque_limit"], **env_config)
+        cfg = {"legs": data["legs"], "t_a": data["torque_limit"], "seed": 0}
+        return bound.OpenLoopJump(mapping, data["params"]), cfg, env_config
     try:
         act, cfg = ppo_jump.load_policy(checkpoint)
     except ppo_jump.UsageError as e:
@@ -499,7 +514,7 @@ class JumpTestArgs:
     """The paper's jump test of a checkpoint at the run's T_A, in the run's env, from the run's seed."""
 
     checkpoint: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="CHECKPOINT")]
-    """checkpoint file written by ppo_jump.py"""
+    """checkpoint file written by ppo_jump.py, or an open-loop jump written by bound.py (.json)"""
     seconds: float = 30.0
     """length of the test [s]"""
     seeds: int = 0
@@ -579,7 +594,7 @@ class FilmstripArgs:
     """
 
     checkpoint: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="CHECKPOINT")]
-    """checkpoint file written by ppo_jump.py"""
+    """checkpoint file written by ppo_jump.py, or an open-loop jump written by bound.py (.json)"""
     out: Path = Path("filmstrip.png")
     """PNG to write"""
     gif: Path | None = None

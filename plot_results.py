@@ -428,6 +428,30 @@ def draw_experiment(
     return True
 
 
+BOUNDS_FOLDER = "bounds"  # <results>/bounds/bound_<legs>leg_<limit>.json, written by bound.py
+
+
+def read_bounds(folder: Path) -> dict[tuple[int, float], float]:
+    """(legs, torque limit) -> the open-loop bound's apex [m] (bound.py), for every bound file in `folder`."""
+    out = {}
+    for path in sorted(Path(folder).glob("bound_*leg_*.json")):
+        try:
+            data = json.loads(path.read_text())
+            out[(int(data["legs"]), float(data["torque_limit"]))] = float(data["apex"])
+        except (OSError, ValueError, KeyError, TypeError):
+            note(f"skipping {path}: not a bound.py file")
+    return out
+
+
+def draw_bounds(ax: Axes, legs: int, limits: Iterable[float], bounds: dict[tuple[int, float], float],
+                colors: dict[float, str]) -> None:  # fmt: skip
+    """A dashed line per torque limit at its open-loop bound, in the colour of that limit's runs."""
+    for t in sorted(set(limits)):
+        if (legs, t) in bounds:
+            ax.axhline(bounds[(legs, t)], color=colors.get(t, "0.3"), linestyle="--", linewidth=1.2,
+                       label=f"open-loop bound, {t:g} Nm")  # fmt: skip
+
+
 def finish_height_axes(ax: Axes, title: str) -> None:
     ax.set_title(title)
     ax.set_xlabel(STEPS_LABEL)
@@ -443,7 +467,8 @@ def finish_height_axes(ax: Axes, title: str) -> None:
 
 
 def plot_torque_limits(
-    groups: dict[Experiment, list[Run]], out_dir: Path, band: Literal["minmax", "std"]
+    groups: dict[Experiment, list[Run]], out_dir: Path, band: Literal["minmax", "std"],
+    bounds: dict[tuple[int, float], float] | None = None,
 ) -> list[Path]:
     """Fig. 6a: one leg, plain training, one line per torque limit."""
     stem = "fig6a_one_leg_torque_limits"
@@ -454,13 +479,15 @@ def plot_torque_limits(
     if not drawn:
         print(f"skipping {stem}: no one-legged plain-training runs with eval rows")
         return []
+    draw_bounds(ax, 1, [e.t_a for e in chosen], bounds or {}, {e.t_a: colors[e.label] for e in chosen})
     finish_height_axes(ax, "(a) One leg: motor output torque limits")
     add_footer(fig, [r for runs in drawn for r in runs], f"{BAND_TEXT[band]} · 30 s jump test at T_A")
     return save_figure(fig, out_dir, stem)
 
 
 def plot_curriculum(
-    groups: dict[Experiment, list[Run]], legs: int, out_dir: Path, band: Literal["minmax", "std"]
+    groups: dict[Experiment, list[Run]], legs: int, out_dir: Path, band: Literal["minmax", "std"],
+    bounds: dict[tuple[int, float], float] | None = None,
 ) -> list[Path]:
     """Fig. 6b (one leg) / 6c (two legs): curriculum runs vs plain training at the same T_A."""
     stem = "fig6b_one_leg_curriculum" if legs == 1 else "fig6c_two_leg_curriculum"
@@ -483,6 +510,7 @@ def plot_curriculum(
     for i, steps in enumerate(sorted(switches)):
         label = r"stage switch $T_E \to T_A$" if i == 0 else None
         ax.axvline(steps / 1e6, color="0.3", linestyle="--", linewidth=1.2, label=label)
+    draw_bounds(ax, legs, final_limits, bounds or {}, {t: "0.3" for t in final_limits})
     letter, robot = ("b", "One leg") if legs == 1 else ("c", "Two legs")
     limits = ", ".join(f"{t:g} Nm" for t in sorted(final_limits))
     finish_height_axes(ax, f"({letter}) {robot}: curriculum vs plain training at {limits}")
@@ -603,11 +631,12 @@ def plot_folder(args: PlotArgs) -> int:
     if not runs:
         raise InputError(f"nothing to plot: no run folders (with a readable {CONFIG_FILE}) in {root}")
     groups = group_runs(runs)
+    bounds = read_bounds(root / BOUNDS_FOLDER)
     written: list[Path] = []
     with matplotlib.rc_context(STYLE):
-        written += plot_torque_limits(groups, out_dir, args.band)
-        written += plot_curriculum(groups, 1, out_dir, args.band)
-        written += plot_curriculum(groups, 2, out_dir, args.band)
+        written += plot_torque_limits(groups, out_dir, args.band, bounds)
+        written += plot_curriculum(groups, 1, out_dir, args.band, bounds)
+        written += plot_curriculum(groups, 2, out_dir, args.band, bounds)
         if args.training_figures:
             for run, stem in zip(runs, training_stems(runs, root), strict=True):
                 if table_length(run.train) == 0:
@@ -678,12 +707,20 @@ def robustness_text(folder: Path) -> str:
     return f"{verdict} ([report]({(folder / 'robustness.md').as_posix()}), {checkpoint})"
 
 
+def bound_text(height: float, legs: int, t_a: float, bounds: dict[tuple[int, float], float]) -> str:
+    """The last jump test's height over the open-loop bound at T_A."""
+    if (legs, t_a) not in bounds or not math.isfinite(height):
+        return "-"
+    return f"{height / bounds[(legs, t_a)]:.2f} (bound {bounds[(legs, t_a)]:.2f} m)"
+
+
 def run_table(runs: Sequence[Run], root: Path) -> str:
     """One Markdown row per run, in the order of `runs`."""
+    bounds = read_bounds(root / BOUNDS_FOLDER)
     lines = [
         "| run | experiment | seed | steps | wall time | last jump test | best jump test (steps) | finer solves |"
-        " paper, 30M steps | command |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        " learned / bound | paper, 30M steps | command |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for run in runs:
         steps = column(run.train, "global_step")
@@ -706,9 +743,12 @@ def run_table(runs: Sequence[Run], root: Path) -> str:
         total = config.get("total_timesteps")
         unfinished = isinstance(total, int) and done < total - config.get("batch_size", 0)
         steps_text = f"{done:,} of {total:,} (unfinished)" if unfinished else f"{done:,}"
+        last_height = heights[-1] if len(heights) else math.nan
+        ratio = bound_text(last_height, run.legs, run.t_a, bounds)
         lines.append(
             f"| {name} | {describe_experiment(run)} | {run.seed if run.seed is not None else '-'} | "
-            f"{steps_text} | {wall} | {last} | {best} | {robustness_text(run.folder)} | {paper} | `{command}` |"
+            f"{steps_text} | {wall} | {last} | {best} | {robustness_text(run.folder)} | {ratio} | {paper} | "
+            f"`{command}` |"
         )
     return "\n".join(lines)
 

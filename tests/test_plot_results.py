@@ -403,8 +403,37 @@ def test_table_has_a_row_per_run_with_the_papers_number(tmp_path: Path) -> None:
     a, b = rows[2].split(" | "), rows[3].split(" | ")
     assert a[0] == "| a_100" and a[1] == "one leg, 100 N·m" and a[2] == "3" and a[3] == "30,000,000"
     assert a[4] == "6 min"  # wall_time 0 ... 390 s
-    assert a[7] == "not tested" and a[8] == "0.663 m (Fig. 6a)"
-    assert b[1] == "one leg, 100 → 50 N·m (switch at 10M)" and b[8] == "0.391 m (Fig. 6b)"
+    assert a[7] == "not tested" and a[8] == "-" and a[9] == "0.663 m (Fig. 6a)"  # no bound yet
+    assert b[1] == "one leg, 100 → 50 N·m (switch at 10M)" and b[9] == "0.391 m (Fig. 6b)"
+
+
+def test_bounds_give_a_learned_over_bound_column_and_dashed_lines(tmp_path: Path) -> None:
+    write_run(tmp_path / "a_100", t_a=100.0, final_height=0.5)
+    (tmp_path / "bounds").mkdir()
+    (tmp_path / "bounds" / "bound_1leg_100.json").write_text(json.dumps({"legs": 1, "torque_limit": 100.0,
+                                                                          "apex": 0.4}))  # fmt: skip
+    (tmp_path / "bounds" / "bound_1leg_7.json").write_text("{broken")
+    assert pr.read_bounds(tmp_path / "bounds") == {(1, 100.0): 0.4}
+    code, out, err = run_main(["table", str(tmp_path)])
+    assert code == 0, err
+    row = [line for line in out.splitlines() if line.startswith("| a_100")][0].split(" | ")
+    last = float(row[5].split(" m")[0])
+    assert row[8] == f"{last / 0.4:.2f} (bound 0.40 m)"
+    import matplotlib.pyplot as plt
+
+    lines = []
+    original = plt.Axes.axhline
+
+    def recording_axhline(self, y=0, *a, **kw):
+        lines.append((y, kw.get("linestyle")))
+        return original(self, y, *a, **kw)
+
+    plt.Axes.axhline = recording_axhline
+    try:
+        assert run_main([str(tmp_path), "--no-training-figures"])[0] == 0
+    finally:
+        plt.Axes.axhline = original
+    assert (0.4, "--") in lines
 
 
 def test_table_shows_whether_the_robustness_report_passes(tmp_path: Path) -> None:

@@ -1,0 +1,65 @@
+"""bound.py: the open-loop jump optimiser improves on its start, and its result replays and films."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import bound  # noqa: E402
+import evaluate  # noqa: E402
+from ranger_env import scripted_jump  # noqa: E402
+
+
+def test_the_scripted_jump_is_in_the_parameter_space_and_jumps():
+    # the crouch jump of ranger_env, written in bound.py's parameters: it must score like itself
+    p = bound.SCRIPTED_PARAMS
+    cfg = bound.env_config_for(1, 100.0, "{}")
+    env = bound.RangerJumpEnv(legs=1, torque_limit=100.0)
+    for t in (0.1, 0.5, 0.8, 1.2):
+        assert np.allclose(bound.jump_action(env, p, t), scripted_jump(env, t)), t
+    env.close()
+    r = bound.evaluate_jump(p, 1, 100.0, cfg)
+    assert r["apex"] > 0.2
+
+
+def test_a_tiny_optimisation_improves_on_its_start_and_replays(tmp_path):
+    out = subprocess.run([sys.executable, str(ROOT / "bound.py"), "optimise", "--legs", "1", "--torque-limit", "100",
+                          "--restarts", "1", "--max-evals", "36", "--popsize", "12", "--out-dir", str(tmp_path)],
+                         capture_output=True, text=True, cwd=ROOT, timeout=300)  # fmt: skip
+    path = tmp_path / "bound_1leg_100.json"
+    if out.returncode == 1:  # no landing found in 36 evaluations: say so, but then the file must not exist
+        assert "no restart found" in out.stderr and not path.exists()
+        return
+    assert out.returncode == 0, out.stderr
+    data = json.loads(path.read_text())
+    curve = data["restarts"][0]["curve"]
+    start = bound.evaluate_jump(bound.decode(np.random.default_rng(0).uniform(0.2, 0.8, 17)), 1, 100.0,
+                                data["env_config"])  # fmt: skip
+    assert curve[-1]["best_score"] >= curve[0]["best_score"] >= start["score"]
+    assert data["restarts"][0]["evaluations"] == 36
+    # the saved jump replays to the same apex, and evaluate.py films and tests it like a checkpoint
+    again = bound.evaluate_jump(data["params"], 1, 100.0, data["env_config"])
+    assert again["apex"] == data["apex"] and again["landed"]
+    act, cfg, env_config = evaluate._policy(path)
+    r1 = evaluate.jump_test(act, cfg["legs"], cfg["t_a"], 2.0, env_config, seed=0)
+    r2 = evaluate.jump_test(act, cfg["legs"], cfg["t_a"], 2.0, env_config, seed=0)  # the clock is reset
+    assert r1 == r2 and r1["max_jump_height"] >= data["apex"] - 1e-9
+    strip = subprocess.run([sys.executable, str(ROOT / "evaluate.py"), "filmstrip", str(path), "--out",
+                            str(tmp_path / "strip.png"), "--seconds", "2", "--frames", "4"],
+                           capture_output=True, text=True, cwd=ROOT, timeout=300)  # fmt: skip
+    assert strip.returncode == 0, strip.stderr
+    assert (tmp_path / "strip.png").stat().st_size > 1000
+
+
+def test_bad_input_is_one_line():
+    for flags, text in ((["optimise", "--legs", "3"], "--legs"), (["optimise", "--max-evals", "0"], "--max-evals"),
+                        (["replay", "nope.json"], "does not exist"), (["frobnicate"], "first argument")):  # fmt: skip
+        r = subprocess.run([sys.executable, str(ROOT / "bound.py"), *flags], capture_output=True, text=True, cwd=ROOT)
+        assert r.returncode == 2 and text in r.stderr and "Traceback" not in r.stderr, r.stderr
