@@ -35,17 +35,18 @@ import tyro
 
 from ranger_env import STANDING_POSE_DEG, RangerJumpEnv, check_env_args, resolved_config
 
-# name -> (low, high) of each parameter; angles in degrees of (HFE, KFE, APD), shares of T_max,
-# times in seconds. Both legs of the two-legged robot do the same (HAA held at 0).
+# name -> (low, high) of each parameter; angles in degrees of (HFE, KFE, APD), inside the joint
+# limits (HFE and APD +-50, KFE -110..10), shares of T_max, times in seconds. Both legs of the
+# two-legged robot do the same (HAA held at 0).
 JUMP_PARAMETERS: dict[str, tuple[float, float]] = {
     "crouch_seconds": (0.1, 0.6),  # standing -> crouch pose, linearly
     "hold_seconds": (0.0, 0.3),  # crouch pose held
     "push_seconds": (0.05, 0.3),  # push pose, at the push shares
-    "crouch_hfe": (0.0, 80.0), "crouch_kfe": (-110.0, -10.0), "crouch_apd": (0.0, 80.0),
+    "crouch_hfe": (0.0, 50.0), "crouch_kfe": (-110.0, -10.0), "crouch_apd": (0.0, 50.0),
     "crouch_share": (0.2, 1.0),
-    "push_hfe": (-30.0, 40.0), "push_kfe": (-30.0, 0.0), "push_apd": (-60.0, 20.0),
+    "push_hfe": (-30.0, 40.0), "push_kfe": (-30.0, 0.0), "push_apd": (-50.0, 20.0),
     "push_share_hfe": (0.2, 1.0), "push_share_kfe": (0.2, 1.0), "push_share_apd": (0.2, 1.0),
-    "land_hfe": (0.0, 60.0), "land_kfe": (-100.0, -10.0), "land_apd": (0.0, 60.0),
+    "land_hfe": (0.0, 50.0), "land_kfe": (-100.0, -10.0), "land_apd": (0.0, 50.0),
     "land_share": (0.2, 1.0),
 }  # fmt: skip
 # ranger_env.scripted_jump, the hand-written crouch jump, in these parameters: what the bound must beat
@@ -57,6 +58,7 @@ SCRIPTED_PARAMS = {
     "land_hfe": 10.0, "land_kfe": -20.0, "land_apd": 10.0, "land_share": 0.5,
 }  # fmt: skip
 WINDOW_SECONDS = 2.5  # the jump must have landed, and not fallen, by then
+AGREEMENT = 0.03  # a good bound: at least 3 restarts within this fraction of the best
 FALL_PENALTY = 1.0  # m: a jump that falls, or has not landed, scores its apex minus this
 
 
@@ -259,16 +261,18 @@ def run_optimise(args: OptimiseArgs) -> int:
     best = max(landed, key=lambda r: r["best"]["apex"])
     apexes = [r["best"]["apex"] for r in landed]
     spread = (max(apexes) - min(apexes)) / max(apexes)
+    agree = sum(a >= (1 - AGREEMENT) * max(apexes) for a in apexes)  # restarts within 3 % of the best
     p = decode(np.array(best["best"]["x"]))
     scripted = evaluate_jump(SCRIPTED_PARAMS, args.legs, args.torque_limit, env_config)
+    again = replay({"legs": args.legs, "torque_limit": args.torque_limit, "env_config": env_config, "params": p})
     data = {
         "legs": args.legs, "torque_limit": args.torque_limit, "apex": best["best"]["apex"], "params": p,
-        "scripted_jump": scripted,
+        "scripted_jump": scripted, "replay": again,
         "x": best["best"]["x"], "env_config": env_config, "window_seconds": WINDOW_SECONDS,
         "restarts": [{"seed": r["seed"], "apex": r["best"]["apex"], "landed": r["best"]["landed"],
                       "evaluations": r["evaluations"], "wall_seconds": r["wall_seconds"], "curve": r["curve"]}
                      for r in runs],
-        "spread": spread, "wall_seconds": round(time.time() - start, 1),
+        "spread": spread, "restarts_within_3_percent": agree, "wall_seconds": round(time.time() - start, 1),
         "command": "python " + shlex.join(sys.argv), "git_commit": commit,
     }  # fmt: skip
     path = bound_path(args.out_dir, args.legs, args.torque_limit)
@@ -278,7 +282,8 @@ def run_optimise(args: OptimiseArgs) -> int:
     tmp.replace(path)
     print(f"{args.legs} leg(s) at {args.torque_limit:g} N·m: bound {data['apex']:.3f} m (the scripted crouch jump: "
           f"{scripted['apex']:.3f} m, {'landed' if scripted['landed'] else 'fell'}); restarts "
-          f"{', '.join(f'{a:.3f}' for a in apexes)} m ({len(landed)} of {len(runs)} landed), spread {spread:.1%}; "
+          f"{', '.join(f'{a:.3f}' for a in apexes)} m ({len(landed)} of {len(runs)} landed), {agree} within "
+          f"{AGREEMENT:.0%} of the best, spread {spread:.1%}; "
           f"{sum(r['evaluations'] for r in runs)} evaluations, {data['wall_seconds']:.0f} s; wrote {path}")  # fmt: skip
     return 0
 
@@ -286,7 +291,7 @@ def run_optimise(args: OptimiseArgs) -> int:
 def replay(data: dict[str, Any], seeds: range = range(5)) -> dict[str, Any]:
     """The saved jump again: apex and landing from reset seeds `seeds`, and at finer solves from seed 0."""
     legs, limit, cfg, p = data["legs"], data["torque_limit"], data["env_config"], data["params"]
-    out = {"seeds": {s: evaluate_jump(p, legs, limit, cfg, seed=s) for s in seeds}}
+    out = {"seeds": {str(s): evaluate_jump(p, legs, limit, cfg, seed=s) for s in seeds}}
     finer = {"2x physics rate": {"physics_hz": 2 * cfg["physics_hz"]},
              "5x solver iterations": {"solver_iterations": 5 * cfg["solver_iterations"]}}  # fmt: skip
     out["finer"] = {name: evaluate_jump(p, legs, limit, {**cfg, **o}) for name, o in finer.items()}
@@ -315,18 +320,27 @@ def run_replay(args: ReplayArgs) -> int:
 
 
 def summary_lines(folder: Path) -> list[str]:
-    lines = ["| robot | torque limit | bound (apex) | restarts | spread | scripted crouch jump | evaluations | "
-             "wall time |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    lines = ["| robot | torque limit | bound (apex) | restarts | spread | reset seeds 0-4; finer solves | scripted "
+             "crouch jump | evaluations | wall time |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
     for path in sorted(Path(folder).glob("bound_*leg_*.json"), key=lambda p: (p.name.split("leg")[0], len(p.name),
                                                                               p.name)):  # fmt: skip
         d = load_bound(path)
         restarts = ", ".join(f"{r['apex']:.3f}" + ("" if r["landed"] else " (fell)") for r in d["restarts"])
         evals = sum(r["evaluations"] for r in d["restarts"])
         robot = "one leg" if d["legs"] == 1 else "two legs"
+        rep = d.get("replay") or {}
+        seeds = [r["apex"] for r in rep.get("seeds", {}).values()]
+        falls = sum(not r["landed"] for r in rep.get("seeds", {}).values())
+        finer = [r["apex"] / d["apex"] - 1 for r in rep.get("finer", {}).values()]
+        replays = (f"{min(seeds):.3f}-{max(seeds):.3f} m, {falls} of {len(seeds)} fell; finer solves "
+                   f"{min(finer):+.1%} to {max(finer):+.1%}") if seeds and finer else "-"  # fmt: skip
         s = d.get("scripted_jump") or {}
         scripted = f"{s['apex']:.3f} m" + ("" if s.get("landed") else " (fell)") if s else "-"
-        lines.append(f"| {robot} | {d['torque_limit']:g} N·m | {d['apex']:.3f} m | {restarts} | {d['spread']:.1%} | "
-                     f"{scripted} | {evals:,} | {d['wall_seconds'] / 60:.0f} min |")  # fmt: skip
+        agree = d.get("restarts_within_3_percent", "-")
+        lines.append(f"| {robot} | {d['torque_limit']:g} N·m | {d['apex']:.3f} m | {restarts} ({agree} within 3 %) | "
+                     f"{d['spread']:.1%} | "
+                     f"{replays} | {scripted} | {evals:,} | {d['wall_seconds'] / 60:.0f} min |")  # fmt: skip
     return lines
 
 

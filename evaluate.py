@@ -279,7 +279,8 @@ def robustness(checkpoint: str | Path, seeds: int = 5, seconds: float = 30.0, jo
             for s, r in results[name].items()
         )
         verdicts[name] = ok
-    passes = all(verdicts.values()) and not any(r["fell"] for r in nominal.values())
+    jumps = any(r["num_jumps"] for r in nominal.values())  # standing still passes any solve: not a pass
+    passes = jumps and all(verdicts.values()) and not any(r["fell"] for r in nominal.values())
     return {
         "checkpoint": str(checkpoint),
         "torque_limit": cfg["t_a"],
@@ -326,6 +327,8 @@ def report_markdown(report: dict[str, Any], command: str, commit: str) -> str:
             + " | ".join(_span([t.get(k, math.nan) for t in tests], fmt) for k, fmt in STABILITY_FORMATS) + " |"
         )
     verdict = "passes" if report["passes"] else "does not pass"
+    if not any(t["num_jumps"] for t in report["conditions"]["nominal"]["tests"]):
+        verdict = "nothing to test: no flight in the nominal tests, so it does not pass"
     lines += [
         "",
         f"**Finer solves: {verdict}** (no fall from any seed, and max jump height within "

@@ -689,8 +689,12 @@ def jump_test_text(eval_table: Table, row: int) -> str:
     if not all(math.isfinite(cell(k)) for k in ("max_jump_height", "max_foot_clearance", "num_jumps", "fell")):
         return "values missing"
     fell = "fell" if cell("fell") > 0 else "no fall"
-    return (f"{cell('max_jump_height'):.2f} m, clearance {cell('max_foot_clearance'):.2f} m, "
+    text = (f"{cell('max_jump_height'):.2f} m, clearance {cell('max_foot_clearance'):.2f} m, "
             f"{cell('num_jumps'):.0f} flights, {fell}")  # fmt: skip
+    if "apex_tilt_deg" in eval_table and math.isfinite(cell("apex_tilt_deg")):  # logged since the stability check
+        text += (f", apex tilt {cell('apex_tilt_deg'):.0f}°, yaw drift {cell('yaw_drift_deg'):.0f}°, "
+                 f"drift {cell('horizontal_drift_m'):.1f} m")  # fmt: skip
+    return text
 
 
 def robustness_text(folder: Path) -> str:
@@ -702,6 +706,9 @@ def robustness_text(folder: Path) -> str:
         report = json.loads(path.read_text())
         verdict = "passes" if report["passes"] else "fails"
         checkpoint = Path(report["checkpoint"]).name
+        nominal = report.get("conditions", {}).get("nominal", {}).get("tests")
+        if nominal and not any(t["num_jumps"] for t in nominal):
+            verdict = "no jump to test"  # a policy that stands still passes any solve; say what it is
     except (OSError, ValueError, KeyError, TypeError):
         return "unreadable report"
     return f"{verdict} ([report]({(folder / 'robustness.md').as_posix()}), {checkpoint})"

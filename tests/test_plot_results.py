@@ -443,11 +443,16 @@ def test_table_shows_whether_the_robustness_report_passes(tmp_path: Path) -> Non
         (folder / "robustness.json").write_text(json.dumps(report))
     write_run(tmp_path / "c", t_a=100.0)
     (tmp_path / "c" / "robustness.json").write_text("{broken")
+    still = write_run(tmp_path / "d", t_a=100.0)  # stands still: "passes" any solve, which says nothing
+    report = {"passes": True, "checkpoint": "ckpt_030000000.pt", "conditions": {"nominal": {"tests": [
+        {"num_jumps": 0, "fell": 0, "max_jump_height": 0.001}]}}}  # fmt: skip
+    (still / "robustness.json").write_text(json.dumps(report))
     code, out, err = run_main(["table", str(tmp_path)])
     assert code == 0, err
     cells = [line.split(" | ")[7] for line in out.splitlines() if line.startswith("| ")][2:]
     assert cells[0].startswith("passes ([report](") and "ckpt_030000000.pt" in cells[0]
     assert cells[1].startswith("fails") and cells[2] == "unreadable report"
+    assert cells[3].startswith("no jump to test")
 
 
 def test_table_marks_unfinished_runs(tmp_path: Path) -> None:
@@ -512,3 +517,12 @@ def test_experiments_and_labels_come_from_the_resolved_configuration(tmp_path: P
     labels = sorted((e.label, len(runs)) for e, runs in groups.items())
     # runs at the defaults are one experiment, labelled by the setting that differs, with its value
     assert labels == [("100 Nm [friction=0.8]", 1), ("100 Nm [friction=1.0]", 2)]
+
+
+def test_jump_test_text_shows_tilt_and_drift_when_logged() -> None:
+    base = {"max_jump_height": np.array([0.3]), "max_foot_clearance": np.array([0.2]), "num_jumps": np.array([6.0]),
+            "fell": np.array([0.0])}  # fmt: skip
+    assert pr.jump_test_text(base, 0) == "0.30 m, clearance 0.20 m, 6 flights, no fall"
+    logged = {**base, "apex_tilt_deg": np.array([12.4]), "yaw_drift_deg": np.array([50.0]),
+              "horizontal_drift_m": np.array([0.34])}  # fmt: skip
+    assert pr.jump_test_text(logged, 0).endswith(", apex tilt 12°, yaw drift 50°, drift 0.3 m")
