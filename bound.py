@@ -192,7 +192,7 @@ class OptimiseArgs:
     torque_limit: float = 100.0
     """T_max [N·m]"""
     restarts: int = 3
-    """independent CMA-ES runs from random starts (seeds 0 .. N-1)"""
+    """independent CMA-ES runs from random starts (seeds 0 .. N-1, or after the file's with --more)"""
     max_evals: int = 1200
     """evaluations (simulated jumps) per restart"""
     popsize: int | None = None
@@ -203,6 +203,8 @@ class OptimiseArgs:
     """JSON object of RangerJumpEnv arguments that differ from the defaults (as ppo_jump.py's)"""
     out_dir: Path = Path("results/bounds")
     """where bound_<legs>leg_<limit>.json is written"""
+    more: bool = False
+    """add these restarts to those the file already holds (seeds after theirs); the bound is the best of all"""
 
 
 @dataclass
@@ -246,45 +248,61 @@ def run_optimise(args: OptimiseArgs) -> int:
             raise UsageError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     env_config = env_config_for(args.legs, args.torque_limit, args.env_kwargs)
     commit = ppo_jump.git_commit()  # the code that runs, not the one there at the end
+    path = bound_path(args.out_dir, args.legs, args.torque_limit)
+    previous: dict[str, Any] = {"restarts": [], "command": [], "wall_seconds": 0.0}
+    if args.more and path.exists():
+        previous = load_bound(path)
+        if previous["env_config"] != env_config:
+            raise UsageError(f"--more: {path} was optimised in another env; leave --more out to start afresh")
+        for r in previous["restarts"]:  # files before per-restart x: the best restart's x is the file's
+            if "x" not in r and r["apex"] == previous["apex"]:
+                r["x"] = previous["x"]
+        if isinstance(previous["command"], str):
+            previous["command"] = [previous["command"]]
+    first = max((r["seed"] for r in previous["restarts"]), default=-1) + 1
     start = time.time()
     jobs = [(args.legs, args.torque_limit, env_config, seed, args.max_evals, args.popsize)
-            for seed in range(args.restarts)]  # fmt: skip
+            for seed in range(first, first + args.restarts)]  # fmt: skip
     if args.jobs > 1:
         with mp.get_context("spawn").Pool(min(args.jobs, args.restarts)) as pool:
             runs = pool.map(_restart, jobs)
     else:
         runs = [_restart(job) for job in jobs]
-    landed = [r for r in runs if r["best"]["landed"]]
+    records = previous["restarts"] + [
+        {"seed": r["seed"], "apex": r["best"]["apex"], "landed": r["best"]["landed"], "x": r["best"]["x"],
+         "evaluations": r["evaluations"], "wall_seconds": r["wall_seconds"], "curve": r["curve"]}
+        for r in runs
+    ]  # fmt: skip
+    landed = [r for r in records if r["landed"]]
     if not landed:
-        print(f"no restart found a jump that lands without a fall ({args.restarts} restarts)", file=sys.stderr)
+        print(f"no restart found a jump that lands without a fall ({len(records)} restarts)", file=sys.stderr)
         return 1
-    best = max(landed, key=lambda r: r["best"]["apex"])
-    apexes = [r["best"]["apex"] for r in landed]
+    best = max((r for r in landed if "x" in r), key=lambda r: r["apex"])
+    apexes = [r["apex"] for r in landed]
     spread = (max(apexes) - min(apexes)) / max(apexes)
     agree = sum(a >= (1 - AGREEMENT) * max(apexes) for a in apexes)  # restarts within 3 % of the best
-    p = decode(np.array(best["best"]["x"]))
+    p = decode(np.array(best["x"]))
     scripted = evaluate_jump(SCRIPTED_PARAMS, args.legs, args.torque_limit, env_config)
     again = replay({"legs": args.legs, "torque_limit": args.torque_limit, "env_config": env_config, "params": p})
     data = {
-        "legs": args.legs, "torque_limit": args.torque_limit, "apex": best["best"]["apex"], "params": p,
+        "legs": args.legs, "torque_limit": args.torque_limit, "apex": best["apex"], "params": p,
         "scripted_jump": scripted, "replay": again,
-        "x": best["best"]["x"], "env_config": env_config, "window_seconds": WINDOW_SECONDS,
-        "restarts": [{"seed": r["seed"], "apex": r["best"]["apex"], "landed": r["best"]["landed"],
-                      "evaluations": r["evaluations"], "wall_seconds": r["wall_seconds"], "curve": r["curve"]}
-                     for r in runs],
-        "spread": spread, "restarts_within_3_percent": agree, "wall_seconds": round(time.time() - start, 1),
-        "command": "python " + shlex.join(sys.argv), "git_commit": commit,
+        "x": best["x"], "env_config": env_config, "window_seconds": WINDOW_SECONDS, "restarts": records,
+        "spread": spread, "restarts_within_3_percent": agree,
+        "wall_seconds": round(previous["wall_seconds"] + time.time() - start, 1),
+        "command": [*previous["command"], "python " + shlex.join(sys.argv)],
+        "git_commit": commit if not previous.get("git_commit") or previous["git_commit"] == commit
+        else f"{previous['git_commit']}, then {commit}",
     }  # fmt: skip
-    path = bound_path(args.out_dir, args.legs, args.torque_limit)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(data, indent=1) + "\n")
     tmp.replace(path)
     print(f"{args.legs} leg(s) at {args.torque_limit:g} N·m: bound {data['apex']:.3f} m (the scripted crouch jump: "
           f"{scripted['apex']:.3f} m, {'landed' if scripted['landed'] else 'fell'}); restarts "
-          f"{', '.join(f'{a:.3f}' for a in apexes)} m ({len(landed)} of {len(runs)} landed), {agree} within "
-          f"{AGREEMENT:.0%} of the best, spread {spread:.1%}; "
-          f"{sum(r['evaluations'] for r in runs)} evaluations, {data['wall_seconds']:.0f} s; wrote {path}")  # fmt: skip
+          f"{', '.join(f'{a:.3f}' for a in apexes)} m ({len(landed)} of {len(records)} landed), {agree} within "
+          f"{AGREEMENT:.0%} of the best, spread {spread:.1%}; {sum(r['evaluations'] for r in records)} "
+          f"evaluations, {data['wall_seconds']:.0f} s; wrote {path}")  # fmt: skip
     return 0
 
 

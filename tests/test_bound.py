@@ -63,3 +63,20 @@ def test_bad_input_is_one_line():
                         (["replay", "nope.json"], "does not exist"), (["frobnicate"], "first argument")):  # fmt: skip
         r = subprocess.run([sys.executable, str(ROOT / "bound.py"), *flags], capture_output=True, text=True, cwd=ROOT)
         assert r.returncode == 2 and text in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_more_restarts_add_to_the_file(tmp_path):
+    flags = [sys.executable, str(ROOT / "bound.py"), "optimise", "--legs", "1", "--torque-limit", "150", "--restarts",
+             "1", "--max-evals", "24", "--popsize", "12", "--out-dir", str(tmp_path)]  # fmt: skip
+    first = subprocess.run(flags, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    path = tmp_path / "bound_1leg_150.json"
+    if first.returncode == 1:  # nothing landed in 24 evaluations: nothing to add to
+        return
+    before = json.loads(path.read_text())
+    again = subprocess.run([*flags, "--more"], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    if again.returncode != 0:
+        raise AssertionError(again.stderr)
+    after = json.loads(path.read_text())
+    assert [r["seed"] for r in after["restarts"]] == [0, 1] and len(after["command"]) == 2
+    assert after["apex"] >= before["apex"]
+    assert after["apex"] == max(r["apex"] for r in after["restarts"] if r["landed"])
