@@ -1,6 +1,6 @@
 """How high can the robot jump at all? An optimised open-loop jump per torque limit (CMA-ES).
 
-    python bound.py optimise --legs 1 --torque-limit 100            # 3 restarts -> results/bounds/
+    python bound.py optimise --legs 1 --torque-limit 100            # 3 restarts -> runs/bounds/
     python bound.py optimise --legs 2 --torque-limit 50 --restarts 3 --max-evals 1500
     python bound.py replay results/bounds/bound_1leg_100.json [--gif jump.gif]
     python bound.py summary results/bounds                           # the table of every limit
@@ -201,8 +201,9 @@ class OptimiseArgs:
     """restarts run in parallel processes"""
     env_kwargs: str = "{}"
     """JSON object of RangerJumpEnv arguments that differ from the defaults (as ppo_jump.py's)"""
-    out_dir: Path = Path("results/bounds")
-    """where bound_<legs>leg_<limit>.json is written"""
+    out_dir: Path = Path("runs/bounds")
+    """where bound_<legs>leg_<limit>.json is written (results/bounds holds the project's own; plot_results.py
+    reads FOLDER/bounds)"""
     more: bool = False
     """add these restarts to those the file already holds (seeds after theirs); the bound is the best of all"""
 
@@ -222,6 +223,7 @@ class SummaryArgs:
     """The bounds of a folder as a table."""
 
     folder: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="FOLDER")] = Path("results/bounds")
+    """a folder of bound files (default: the project's own)"""
 
 
 def env_config_for(legs: int, torque_limit: float, env_kwargs: str) -> dict[str, Any]:
