@@ -230,8 +230,9 @@ def throughput(legs: int, rounds: int, seconds: float, iterations: int) -> None:
     iteration = t["trainer, rollout"] + sum(t[name] for name in after_rollout)  # the rollout includes the rest
     print(f"      the PPO update is {t['PPO update'] / iteration:.0%} of the trainer's time; while it runs the "
           "env workers wait (the next rollout needs the updated policy)")  # fmt: skip
-    print(f"      transport alone (no-physics envs): {bench_transport(legs):.0f} us per group step, "
-          f"{bench_transport(legs) / (num_envs / groups):.1f} us per env step")  # fmt: skip
+    transport = bench_transport(legs)
+    print(f"      transport alone (no-physics envs): {transport:.0f} us per group step, "
+          f"{transport / (num_envs / groups):.1f} us per env step")  # fmt: skip
 
 
 OLD = {"physics_hz": 500, "rotor_inertia": (0.0, 0.0, 0.0, 0.0), "kd": (5.0, 5.0, 5.0, 0.5)}

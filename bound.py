@@ -33,7 +33,7 @@ from typing import Annotated, Any
 import numpy as np
 import tyro
 
-from ranger_env import STANDING_POSE_DEG, RangerJumpEnv, check_env_args, resolved_config
+from ranger_env import STANDING_POSE_DEG, RangerJumpEnv
 
 # name -> (low, high) of each parameter; angles in degrees of (HFE, KFE, APD), inside the joint
 # limits (HFE and APD +-50, KFE -110..10), shares of T_max, times in seconds. Both legs of the
@@ -103,17 +103,13 @@ class OpenLoopJump:
         return a
 
 
-def open_loop_policy(env: RangerJumpEnv, p: dict[str, float]) -> OpenLoopJump:
-    return OpenLoopJump(env, p)
-
-
 def evaluate_jump(p: dict[str, float], legs: int, torque_limit: float, env_config: dict[str, Any],
                   seed: int = 0) -> dict[str, float]:  # fmt: skip
     """Apex of the first flight [m], whether it landed without a fall within the window, and the score."""
     from evaluate import find_flights, rollout
 
     env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_config)
-    trace = rollout(env, open_loop_policy(env, p), int(round(WINDOW_SECONDS / env.control_dt)), seed)
+    trace = rollout(env, OpenLoopJump(env, p), int(round(WINDOW_SECONDS / env.control_dt)), seed)
     env.close()
     flights = find_flights(trace)
     if flights:
@@ -227,15 +223,13 @@ class SummaryArgs:
 
 
 def env_config_for(legs: int, torque_limit: float, env_kwargs: str) -> dict[str, Any]:
+    """Every RangerJumpEnv argument, resolved, as ppo_jump.py records it for a run."""
+    import ppo_jump
+
     try:
-        kwargs = json.loads(env_kwargs)
-        if not isinstance(kwargs, dict):
-            raise ValueError("not a JSON object")
-        args = {**resolved_config({}), **kwargs, "legs": legs, "torque_limit": torque_limit}
-        check_env_args(args)
-    except ValueError as e:
-        raise UsageError(f"--env-kwargs / --legs / --torque-limit: {e}") from None
-    return {k: v for k, v in resolved_config(args).items() if k not in ("legs", "torque_limit", "render_mode")}
+        return ppo_jump.full_env_config(legs, torque_limit, ppo_jump.parse_env_kwargs(env_kwargs))
+    except ppo_jump.UsageError as e:
+        raise UsageError(str(e)) from None
 
 
 def run_optimise(args: OptimiseArgs) -> int:
@@ -331,7 +325,7 @@ def run_replay(args: ReplayArgs) -> int:
 
         env = RangerJumpEnv(legs=data["legs"], torque_limit=data["torque_limit"], render_mode="rgb_array",
                             **data["env_config"])  # fmt: skip
-        trace = rollout(env, open_loop_policy(env, data["params"]), int(WINDOW_SECONDS / env.control_dt), 0,
+        trace = rollout(env, OpenLoopJump(env, data["params"]), int(WINDOW_SECONDS / env.control_dt), 0,
                         render_all=True)  # fmt: skip
         env.close()
         save_gif([trace.frames[k] for k in sorted(trace.frames)], trace.dt, args.gif)

@@ -1180,7 +1180,9 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
                     m, v, c = combine_moments(m, v, c, disc_return.mean(), disc_return.var(), E)
                     disc_return[done[t]] = 0.0
                     r[t] = raw_rewards[t] / math.sqrt(v + 1e-8)
-                ret_rms.mean.fill_(m), ret_rms.var.fill_(v), ret_rms.count.fill_(c)
+                ret_rms.mean.fill_(m)
+                ret_rms.var.fill_(v)
+                ret_rms.count.fill_(c)
             next_obs_raw = torch.from_numpy(b.obs.copy())
             with torch.no_grad():
                 if truncated.any():
