@@ -121,6 +121,10 @@ class Args:
     """units of each of the two hidden layers of actor and critic (ML-Agents' default)"""
     init_log_std: float = -0.5
     """initial log standard deviation of the Gaussian policy"""
+    init_action: str = "zero"
+    """the untrained actor's mean action: "zero" (every joint target at mid-range, torque share 0.5) or
+    "standing" (the joint targets of the standing pose, torque share 0.5): exploration then starts from
+    a robot that stands instead of one that falls at once"""
     norm_reward: bool = True
     """scale rewards by a running std of the discounted return (kept in the checkpoint)"""
 
@@ -204,6 +208,9 @@ def torque_limit_at(global_step: int, args: Args) -> tuple[int, float]:
     return 1, args.t_e if args.curriculum else args.t_a
 
 
+INIT_ACTIONS = ("zero", "standing")
+
+
 def check_args(args: Args) -> dict[str, Any]:
     """Validate the flags; return the parsed env kwargs."""
     if args.legs not in (1, 2):
@@ -237,6 +244,8 @@ def check_args(args: Args) -> dict[str, Any]:
         raise UsageError(f"--eval-seconds must be a finite number > 0, got {args.eval_seconds}")
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    if args.init_action not in INIT_ACTIONS:
+        raise UsageError(f"--init-action must be one of {', '.join(INIT_ACTIONS)}, got {args.init_action!r}")
     if (args.num_envs * args.num_steps) % args.num_minibatches:
         raise UsageError(
             f"--num-minibatches ({args.num_minibatches}) must divide num_envs x num_steps "
@@ -290,7 +299,7 @@ RUN_ONLY_FLAGS = (
 # keeps them under "ppo" too, so that tools compare runs without a hand-kept list of flags.
 PPO_SETTINGS = ("num_envs", "num_steps", "learning_rate", "anneal_lr", "gamma", "gae_lambda", "num_minibatches",
                 "update_epochs", "norm_adv", "clip_coef", "clip_vloss", "ent_coef", "vf_coef", "max_grad_norm",
-                "target_kl", "hidden", "init_log_std", "norm_reward", "eval_seconds")  # fmt: skip
+                "target_kl", "hidden", "init_log_std", "init_action", "norm_reward", "eval_seconds")  # fmt: skip
 
 
 def resume_settings(args: Args, saved: dict[str, Any]) -> None:
@@ -449,15 +458,16 @@ class EnvGroup:
             env.close()
 
 
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR2)
 STEP = b"s"  # "step group g" is STEP + bytes([g]); the answer: bytes([g]) + the pickled episodes, if any ended
 
 
 def _worker(conn, make_env, legs: int, torque_limit: float, env_kwargs: dict[str, Any],
             groups: dict[int, tuple[list[int], slice]], buffers: StepBuffers, parent: int) -> None:  # fmt: skip
-    # Ctrl-C, and SIGTERM sent to the whole process group (timeout, Slurm, kill -TERM -PGID), are the
-    # trainer's to handle: it finishes the iteration with our help, checkpoints, and then closes us.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    # Ctrl-C, and SIGTERM or SIGUSR2 sent to the whole process group (timeout, Slurm, kill -TERM -PGID),
+    # are the trainer's to handle: it finishes the iteration with our help, checkpoints, and then closes us.
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_IGN)
     mine = {g: EnvGroup(make_env, legs, torque_limit, env_kwargs, seeds, buffers, rows)
             for g, (seeds, rows) in groups.items()}  # fmt: skip
     busy = 0.0  # seconds spent stepping envs
@@ -505,6 +515,7 @@ class VecEnv:
                  seed: int, make_env=RangerJumpEnv) -> None:  # fmt: skip
         probe = make_env(legs=legs, torque_limit=torque_limit, **env_kwargs)
         self.single_observation_space, self.single_action_space = probe.observation_space, probe.action_space
+        self.standing_action = probe.action_for(probe.config["init_pose_deg"], 0.5)
         probe.close()
         self.num_envs, self.num_groups, self.num_workers = num_envs, num_groups, num_workers
         bounds = np.cumsum([0] + [len(c) for c in np.array_split(np.arange(num_envs), num_groups)])
@@ -870,19 +881,22 @@ def fmt_eta(seconds: float) -> str:
 
 # ============================================================================ training
 class StopFlag:
-    """Ctrl-C (SIGINT) or SIGTERM asks the loop to checkpoint and stop at the end of the iteration."""
+    """Ctrl-C (SIGINT), SIGTERM or SIGUSR2 (the warning Slurm sends before a time limit or a preemption, when
+    asked to) asks the loop to checkpoint and stop at the end of the iteration."""
 
     def __init__(self) -> None:
         self.raised = False
-        self._previous = {sig: signal.signal(sig, self._handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+        self._previous = {sig: signal.signal(sig, self._handler) for sig in STOP_SIGNALS}
 
     def restore(self) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
 
     def _handler(self, signum, frame) -> None:
-        if self.raised:  # a second Ctrl-C: stop now
+        if self.raised and signum == signal.SIGINT:  # a second Ctrl-C: stop now (a cluster's repeats: no)
             raise KeyboardInterrupt
+        if self.raised:
+            return
         self.raised = True
         print("\nstopping: finishing this iteration, then writing a checkpoint (Ctrl-C again to abort)", flush=True)
 
@@ -1010,6 +1024,9 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
     obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
 
     agent = Agent(obs_dim, act_dim, args.hidden, args.init_log_std)
+    if args.init_action == "standing":  # the last layer's weights are ~0.01: its bias is the mean action
+        with torch.no_grad():
+            agent.actor_mean[-1].bias.copy_(torch.as_tensor(envs.standing_action))
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5, fused=True)
     ret_rms = RunningMeanStd(())
     if start_ckpt is not None:

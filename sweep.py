@@ -1,0 +1,575 @@
+"""The paper's experiment grid over seeds, on this machine or on a Slurm cluster (through submitit).
+
+    python sweep.py launch --experiments 1leg --seeds 1 2 3 --total-timesteps 6000000
+    python sweep.py launch --experiments 2leg --seeds 1 2 --total-timesteps 10000000
+    python sweep.py launch --launcher slurm --partition cpu --time-min 240 --cpus-per-job 4
+    python sweep.py status runs/grid
+
+Every run is one `ppo_jump.py` run in OUT_DIR/<experiment>_s<seed>/, with the paper's 1:2 ratio of the
+curriculum's stages kept at any scale: `--total-timesteps 6000000` gives 2M steps at T_E and 4M at T_A.
+
+`launch` is idempotent: a finished run is skipped, an unfinished one resumes from its last
+checkpoint (`--resume`), a run already queued or running is left alone. Run it again after a crash,
+a reboot or a changed `--seeds` list. With `--launcher local` it runs the jobs on this machine, as
+many at once as `--jobs` (default: the cores divided by `--cpus-per-job`), each told its CPU budget,
+and waits for them (Ctrl-C stops them: each writes a checkpoint). With `--launcher slurm` it
+submits one job array and returns; a job warned by Slurm before its time limit or a preemption
+(SIGUSR2, 90 s ahead) stops its trainer, which writes a checkpoint, and requeues itself; the
+requeued job resumes the run. A job that Slurm stops and requeues with SIGTERM (`scontrol requeue`,
+preemption in REQUEUE mode) resumes the same way. `status` prints the grid: steps done, last jump
+test, state.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+import tyro
+
+REPO = Path(__file__).resolve().parent
+TRAINER = REPO / "ppo_jump.py"
+
+# The README's experiment table: name -> (legs, T_E or None, T_A). A run is named <name>_s<seed>, as
+# ppo_jump.py names it by default.
+EXPERIMENTS: dict[str, tuple[int, float | None, float]] = {
+    "1leg_ta50": (1, None, 50.0),
+    "1leg_ta100": (1, None, 100.0),
+    "1leg_ta150": (1, None, 150.0),
+    "1leg_te100_ta50": (1, 100.0, 50.0),
+    "1leg_te150_ta50": (1, 150.0, 50.0),
+    "2leg_te100_ta50": (2, 100.0, 50.0),
+    "2leg_ta50": (2, None, 50.0),
+    "2leg_te150_ta50": (2, 150.0, 50.0),
+}
+GROUPS = {"all": list(EXPERIMENTS), "1leg": [e for e in EXPERIMENTS if e.startswith("1leg")],
+          "2leg": [e for e in EXPERIMENTS if e.startswith("2leg")]}  # fmt: skip
+JOBS_FILE = "sweep_jobs.json"  # OUT_DIR/sweep_jobs.json: run name -> the job last submitted for it
+LOCAL_TIMEOUT_MIN = 60 * 24 * 365  # submitit's local jobs time out after 5 min unless told otherwise
+
+
+class UsageError(Exception):
+    """A mistake of the user's: printed as one line, exit code 2."""
+
+
+# ============================================================================ the grid
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of the grid: an experiment, a seed and the step budget."""
+
+    experiment: str
+    seed: int
+    total_timesteps: int
+    out_dir: str  # absolute
+    save_every: int
+    extra_args: tuple[str, ...] = ()
+    robustness_seeds: int = 5  # the robustness report of the final checkpoint, from this many reset seeds; 0: none
+
+    @property
+    def name(self) -> str:
+        return f"{self.experiment}_s{self.seed}"
+
+    @property
+    def run_dir(self) -> Path:
+        return Path(self.out_dir) / self.name
+
+    def command(self, cpus: int) -> list[str]:
+        """The ppo_jump.py command of this run (with --resume: it starts afresh when there is nothing to resume)."""
+        legs, t_e, t_a = EXPERIMENTS[self.experiment]
+        cmd = [sys.executable, str(TRAINER), "--legs", str(legs), "--t-a", f"{t_a:g}"]
+        if t_e is not None:  # the paper's 10M + 20M, scaled: a third of the run at T_E
+            cmd += ["--t-e", f"{t_e:g}", "--curriculum-steps", str(round(self.total_timesteps / 3))]
+        cmd += ["--total-timesteps", str(self.total_timesteps), "--seed", str(self.seed),
+                "--results-dir", self.out_dir, "--run-name", self.name, "--save-every", str(self.save_every),
+                "--cpus", str(cpus), *self.extra_args, "--resume"]  # fmt: skip
+        return cmd
+
+    def robustness_command(self, cpus: int) -> list[str]:
+        """evaluate.py's robustness report of the final checkpoint (finer solves, perturbations, 5 reset seeds)."""
+        ckpt = self.run_dir / "checkpoints" / f"ckpt_{latest_checkpoint_step(self.run_dir):09d}.pt"
+        return [sys.executable, str(REPO / "evaluate.py"), "robustness", str(ckpt), "--seeds",
+                str(self.robustness_seeds), "--jobs", str(cpus)]  # fmt: skip
+
+
+def grid(experiments: list[str], seeds: list[int], total_timesteps: int, out_dir: Path, save_every: int,
+         extra_args: tuple[str, ...] = (), robustness_seeds: int = 5) -> list[RunSpec]:  # fmt: skip
+    names: list[str] = []
+    for e in experiments:
+        if e in GROUPS:
+            names += [n for n in GROUPS[e] if n not in names]
+        elif e in EXPERIMENTS:
+            names += [e] if e not in names else []
+        else:
+            raise UsageError(f"unknown experiment {e!r}; allowed: {', '.join([*GROUPS, *EXPERIMENTS])}")
+    if not seeds or any(s < 0 for s in seeds):
+        raise UsageError(f"--seeds must be one or more integers >= 0, got {seeds}")
+    if total_timesteps < 3:
+        raise UsageError(f"--total-timesteps must be >= 3 (a third of it is the curriculum's first stage), "
+                         f"got {total_timesteps}")  # fmt: skip
+    if save_every <= 0:
+        raise UsageError(f"--save-every must be > 0, got {save_every}")
+    if robustness_seeds < 0:
+        raise UsageError(f"--robustness-seeds must be >= 0 (0: no report), got {robustness_seeds}")
+    out = str(out_dir.resolve())
+    # seed-major: a grid stopped halfway has every experiment of the first seeds
+    return [RunSpec(n, s, total_timesteps, out, save_every, tuple(extra_args), robustness_seeds)
+            for s in seeds for n in names]  # fmt: skip
+
+
+# ============================================================================ the state of a run
+def latest_checkpoint_step(run_dir: Path) -> int | None:
+    steps = [int(p.stem.split("_")[1]) for p in (run_dir / "checkpoints").glob("ckpt_*.pt")]
+    return max(steps) if steps else None
+
+
+def last_row(path: Path) -> dict[str, str] | None:
+    try:
+        with path.open(newline="") as f:
+            rows = list(csv.DictReader(f))
+    except OSError:
+        return None
+    return rows[-1] if rows else None
+
+
+def steps_done(run_dir: Path) -> int:
+    """Steps of the latest checkpoint (what a resume continues from); 0 when there is none."""
+    return latest_checkpoint_step(run_dir) or 0
+
+
+def is_finished(run_dir: Path, total_timesteps: int) -> bool:
+    return steps_done(run_dir) >= total_timesteps
+
+
+def robustness_is_current(run_dir: Path) -> bool:
+    """Whether robustness.json is the report of the run's latest checkpoint."""
+    try:
+        report = json.loads((run_dir / "robustness.json").read_text())
+        return Path(report["checkpoint"]).name == f"ckpt_{latest_checkpoint_step(run_dir):09d}.pt"
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+
+
+def live_trainer(run_dir: Path) -> int | None:
+    """The pid of a ppo_jump.py process training `run_dir` on this machine, if any."""
+    import ppo_jump
+
+    target = str(run_dir.resolve())
+    for f in ppo_jump.RUNS_DIR.glob("*.run"):
+        try:
+            pid = int(f.stem)
+            if f.read_text().strip() == target:
+                os.kill(pid, 0)
+                return pid
+        except (ValueError, OSError):
+            continue
+    return None
+
+
+# ============================================================================ the job
+def _die_with_parent() -> None:
+    """In the trainer's process: get SIGTERM (checkpoint, exit) if the job process dies first."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def current_job_id() -> str:
+    try:
+        import submitit
+
+        return str(submitit.JobEnvironment().job_id)  # "123_4" for a task of an array
+    except Exception:  # not inside a submitit job
+        return "-"
+
+
+class TrainJob:
+    """The submitit job of one run: runs ppo_jump.py (resuming what is there) and waits for it.
+
+    Checkpointable in submitit's sense: when the job is warned (SIGUSR2) before a time limit or a
+    preemption, `checkpoint` stops the trainer (it writes a checkpoint at the end of its iteration)
+    and hands submitit the same job to requeue, which then resumes the run."""
+
+    def __init__(self, spec: RunSpec, cpus: int) -> None:
+        self.spec, self.cpus = spec, cpus
+        self._proc: subprocess.Popen | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"spec": self.spec, "cpus": self.cpus}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.spec, self.cpus, self._proc = state["spec"], state["cpus"], None
+
+    def __call__(self) -> dict[str, Any]:
+        spec = self.spec
+        spec.run_dir.mkdir(parents=True, exist_ok=True)
+        t0 = time.time()
+        if not is_finished(spec.run_dir, spec.total_timesteps):
+            self._run(spec.command(self.cpus))
+        done = steps_done(spec.run_dir)
+        if done < spec.total_timesteps:  # stopped by a signal: a requeue or the next launch resumes it
+            return {"run": spec.name, "state": "stopped", "steps": done, "seconds": round(time.time() - t0, 1)}
+        if spec.robustness_seeds and not robustness_is_current(spec.run_dir):
+            self._run(spec.robustness_command(self.cpus))
+        return {"run": spec.name, "state": "finished", "steps": done, "seconds": round(time.time() - t0, 1)}
+
+    def _run(self, cmd: list[str]) -> None:
+        spec = self.spec
+        print(f"{time.strftime('%Y-%m-%d %H:%M:%S')} on {socket.gethostname()}: {' '.join(cmd)}", flush=True)
+        with (spec.run_dir / "sweep.log").open("a") as log:  # one line per command the job starts (requeues too)
+            log.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {socket.gethostname()} job {current_job_id()}: "
+                      f"{' '.join(cmd)}\n")  # fmt: skip
+        self._proc = subprocess.Popen(cmd, cwd=REPO, preexec_fn=_die_with_parent)
+        try:
+            rc = self._proc.wait()
+        except BaseException:  # Ctrl-C, a cancel: let the trainer write its checkpoint first
+            self._stop_trainer()
+            raise
+        finally:
+            self._proc = None
+        if rc != 0:
+            raise RuntimeError(f"{spec.name}: {Path(cmd[1]).name} exited with code {rc} at step "
+                               f"{steps_done(spec.run_dir):,}; see its output above and {spec.run_dir}")  # fmt: skip
+
+    def _stop_trainer(self) -> None:
+        proc = self._proc
+        if proc is None:
+            return
+        try:
+            os.kill(proc.pid, signal.SIGTERM)  # the trainer finishes its iteration and checkpoints
+            os.waitpid(proc.pid, 0)  # (not proc.wait(): this may run inside a signal handler during one)
+        except (ProcessLookupError, ChildProcessError):
+            pass
+
+    def checkpoint(self, *args: Any, **kwargs: Any):
+        import submitit
+
+        self._stop_trainer()
+        return submitit.helpers.DelayedSubmission(TrainJob(self.spec, self.cpus))
+
+
+# ============================================================================ job records
+def read_jobs(out_dir: Path) -> dict[str, dict[str, Any]]:
+    try:
+        return json.loads((out_dir / JOBS_FILE).read_text())
+    except (OSError, json.JSONDecodeError):
+        return {}
+
+
+def write_jobs(out_dir: Path, jobs: dict[str, dict[str, Any]]) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = out_dir / f".{JOBS_FILE}.tmp"
+    tmp.write_text(json.dumps(jobs, indent=1, sort_keys=True))
+    os.replace(tmp, out_dir / JOBS_FILE)
+
+
+SLURM_ACTIVE = {"PENDING", "RUNNING", "REQUEUED", "REQUEUE_HOLD", "REQUEUE_FED", "CONFIGURING", "COMPLETING",
+                "RESIZING", "SUSPENDED", "SIGNALING", "STAGE_OUT"}  # fmt: skip
+
+
+def slurm_state(out_dir: Path, job_id: str) -> str:
+    """Slurm's state of a job (sacct, through submitit), "UNKNOWN" if it cannot be read."""
+    try:
+        import submitit
+
+        return str(submitit.SlurmJob(out_dir / ".submitit", job_id).state)
+    except Exception:  # no Slurm here, or no accounting: say so rather than fail
+        return "UNKNOWN"
+
+
+def job_state(out_dir: Path, record: dict[str, Any] | None) -> str | None:
+    """ "queued", "running" or None (no live job) for the job last submitted for a run."""
+    if not record:
+        return None
+    if record["launcher"] == "slurm":
+        state = slurm_state(out_dir, record["job_id"]).split()[0]
+        if state == "RUNNING":
+            return f"running (Slurm job {record['job_id']})"
+        if state in SLURM_ACTIVE:
+            return f"queued (Slurm job {record['job_id']}, {state})"
+        return None
+    return None  # local jobs: the trainer's own pid file says whether it runs (live_trainer)
+
+
+# ============================================================================ launch
+@dataclass
+class LaunchArgs:
+    """Run (or resume) every run of the grid that is not finished; skip the rest."""
+
+    experiments: list[str] = field(default_factory=lambda: ["all"])
+    """experiment names of the README's table (1leg_ta50 1leg_ta100 1leg_ta150 1leg_te100_ta50 1leg_te150_ta50
+    2leg_te100_ta50 2leg_ta50 2leg_te150_ta50), or the groups all, 1leg, 2leg"""
+    seeds: list[int] = field(default_factory=lambda: [1, 2, 3])
+    """seeds of every experiment"""
+    total_timesteps: int = 6_000_000
+    """steps per run; a curriculum spends a third at T_E (the paper's 10M + 20M is 30000000)"""
+    out_dir: Path = Path("runs/grid")
+    """the grid's folder: one run folder per experiment and seed, the job records, submitit's logs"""
+    save_every: int = 1_000_000
+    """checkpoint and 30-s jump test every this many steps (and at the end)"""
+    robustness_seeds: int = 5
+    """after training, the robustness report of the final checkpoint from this many reset seeds (finer solves,
+    perturbations; robustness.md/.json in the run folder); 0: none"""
+    ppo_args: str = ""
+    """more ppo_jump.py flags for every run, as one string, written with = (--ppo-args="--num-envs 32");
+    kept in each config.json"""
+    launcher: str = "local"
+    """local (this machine) or slurm"""
+    cpus_per_job: int = 1
+    """CPU cores of each job (its ppo_jump.py --cpus)"""
+    jobs: int = 0
+    """local: jobs at once; 0: this machine's cores // --cpus-per-job"""
+    partition: str | None = None
+    """slurm: the partition (default: the cluster's default)"""
+    time_min: int = 240
+    """slurm: each job's time limit in minutes; a run longer than that is checkpointed and requeued"""
+    array_parallelism: int = 64
+    """slurm: jobs of the array that run at once"""
+    max_requeues: int = 20
+    """slurm: how often a job may be requeued at its time limit before it gives up (resubmit with launch)"""
+    dry_run: bool = False
+    """print what would be run, run nothing"""
+
+
+def cpu_count() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def check_launch(args: LaunchArgs) -> list[RunSpec]:
+    import shlex
+
+    if args.launcher not in ("local", "slurm"):
+        raise UsageError(f"--launcher must be local or slurm, got {args.launcher!r}")
+    if args.cpus_per_job <= 0 or args.jobs < 0:
+        raise UsageError(f"--cpus-per-job must be > 0 and --jobs >= 0, got {args.cpus_per_job} and {args.jobs}")
+    if args.time_min <= 0 or args.array_parallelism <= 0 or args.max_requeues < 0:
+        raise UsageError("--time-min and --array-parallelism must be > 0, --max-requeues >= 0")
+    try:
+        extra = tuple(shlex.split(args.ppo_args))
+    except ValueError as e:
+        raise UsageError(f"--ppo-args is not a valid command-line string: {e}") from None
+    owned = {"--legs", "--t-a", "--t-e", "--curriculum-steps", "--total-timesteps", "--seed", "--results-dir",
+             "--run-name", "--save-every", "--cpus", "--resume"}  # fmt: skip
+    clash = sorted({a.split("=")[0] for a in extra} & owned)
+    if clash:
+        raise UsageError(f"--ppo-args may not set {', '.join(clash)}: the sweep sets them (use its own flags)")
+    return grid(args.experiments, args.seeds, args.total_timesteps, args.out_dir, args.save_every, extra,
+                args.robustness_seeds)
+
+
+def run_launch(args: LaunchArgs) -> int:
+    specs = check_launch(args)
+    out_dir = Path(specs[0].out_dir)
+    jobs = read_jobs(out_dir)
+    todo: list[RunSpec] = []
+    for spec in specs:
+        done = steps_done(spec.run_dir)
+        live = job_state(out_dir, jobs.get(spec.name))
+        pid = live_trainer(spec.run_dir)
+        if done >= spec.total_timesteps and (not spec.robustness_seeds or robustness_is_current(spec.run_dir)):
+            print(f"{spec.name}: finished ({done:,} steps), skipped")
+        elif live or pid:
+            print(f"{spec.name}: {live or f'training (pid {pid})'}, left alone")
+        else:
+            what = "resumes at " + f"{done:,}" if done else "starts"
+            if done >= spec.total_timesteps:
+                what = "trained; its robustness report runs"
+            print(f"{spec.name}: {what} ({spec.total_timesteps:,} steps)")
+            todo.append(spec)
+    if not todo:
+        print("nothing to run")
+        return 0
+    if args.dry_run:
+        for spec in todo:
+            print(" ".join(spec.command(args.cpus_per_job)))
+        return 0
+    folder = out_dir / ".submitit"
+    if args.launcher == "slurm":
+        return launch_slurm(args, todo, folder, jobs)
+    return launch_local(args, todo, folder, jobs)
+
+
+def launch_slurm(args: LaunchArgs, todo: list[RunSpec], folder: Path, jobs: dict[str, dict[str, Any]]) -> int:
+    import submitit
+
+    ex = submitit.SlurmExecutor(folder=folder / "%j", max_num_timeout=args.max_requeues)
+    params: dict[str, Any] = dict(time=args.time_min, cpus_per_task=args.cpus_per_job, ntasks_per_node=1,
+                                  array_parallelism=args.array_parallelism, job_name="ranger_sweep",
+                                  signal_delay_s=90)  # fmt: skip
+    if args.partition:
+        params["partition"] = args.partition
+    ex.update_parameters(**params)
+    try:
+        with ex.batch():
+            submitted = [ex.submit(TrainJob(spec, args.cpus_per_job)) for spec in todo]
+    except Exception as e:  # sbatch missing or refusing: one line
+        raise UsageError(f"Slurm refused the job array ({type(e).__name__}: {str(e).strip().splitlines()[-1][:300]})"
+                         ) from None  # fmt: skip
+    for spec, job in zip(todo, submitted):
+        jobs[spec.name] = {"launcher": "slurm", "job_id": job.job_id, "submitted": time.strftime("%Y-%m-%d %H:%M:%S")}
+        print(f"{spec.name}: Slurm job {job.job_id}")
+    write_jobs(Path(todo[0].out_dir), jobs)
+    print(f"submitted {len(submitted)} job(s); `python sweep.py status {todo[0].out_dir}` shows the grid")
+    return 0
+
+
+def launch_local(args: LaunchArgs, todo: list[RunSpec], folder: Path, jobs: dict[str, dict[str, Any]]) -> int:
+    import submitit
+
+    at_once = args.jobs or max(1, cpu_count() // args.cpus_per_job)
+    print(f"local: {len(todo)} job(s), {at_once} at a time, {args.cpus_per_job} CPU(s) each")
+    ex = submitit.LocalExecutor(folder=folder / "%j")
+    ex.update_parameters(timeout_min=LOCAL_TIMEOUT_MIN)
+    pending, running, failed = list(todo), [], []
+    out_dir = Path(todo[0].out_dir)
+
+    def interrupt(signum, frame):  # SIGTERM (kill, timeout) stops the grid like Ctrl-C
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, interrupt)
+    try:
+        while pending or running:
+            while pending and len(running) < at_once:
+                spec = pending.pop(0)
+                job = ex.submit(TrainJob(spec, args.cpus_per_job))
+                jobs[spec.name] = {"launcher": "local", "job_id": job.job_id, "host": socket.gethostname(),
+                                   "submitted": time.strftime("%Y-%m-%d %H:%M:%S")}  # fmt: skip
+                write_jobs(out_dir, jobs)
+                running.append((spec, job))
+                print(f"{spec.name}: started (local job {job.job_id}, log {job.paths.stdout})", flush=True)
+            time.sleep(2.0)
+            for spec, job in [r for r in running if r[1].done()]:
+                running.remove((spec, job))
+                try:
+                    res = job.result()
+                    print(f"{spec.name}: {res['state']} at {res['steps']:,} steps", flush=True)
+                except Exception as e:  # the job's own error, already in its log
+                    failed.append(spec.name)
+                    msg = str(e).strip().splitlines()
+                    print(f"{spec.name}: failed ({msg[-1][:200] if msg else type(e).__name__}); log "
+                          f"{job.paths.stderr}", flush=True)  # fmt: skip
+    except KeyboardInterrupt:
+        print("\nstopping: every running trainer writes a checkpoint; `launch` again resumes them", flush=True)
+        for spec, _job in running:  # the trainer itself: a background job may ignore the SIGINT of cancel()
+            pid = live_trainer(spec.run_dir)
+            if pid:
+                os.kill(pid, signal.SIGTERM)
+        for spec, job in running:
+            while live_trainer(spec.run_dir):
+                time.sleep(0.5)
+            print(f"{spec.name}: stopped at {steps_done(spec.run_dir):,} steps", flush=True)
+            job.cancel()
+        return 130
+    if failed:
+        print(f"{len(failed)} run(s) failed: {', '.join(failed)}", file=sys.stderr)
+        return 1
+    return 0
+
+
+# ============================================================================ status
+@dataclass
+class StatusArgs:
+    """The grid's runs: steps done, the last jump test, state."""
+
+    out_dir: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="OUT_DIR")] = Path("runs/grid")
+    """the grid's folder (launch's --out-dir)"""
+
+
+def jump_test_summary(run_dir: Path) -> str:
+    row = last_row(run_dir / "eval.csv")
+    if row is None:
+        return "-"
+    fell = row["fell"] == "1"
+    text = f"{float(row['max_jump_height']):.3f} m, {row['num_jumps']} flights, {'fell' if fell else 'no fall'}"
+    if row.get("apex_tilt_deg"):
+        import evaluate
+
+        stable = evaluate.jumps_stably({k: float(row[k]) for k in ("apex_tilt_deg", "yaw_drift_deg",
+                                        "horizontal_drift_m")} | {"num_jumps": int(row["num_jumps"]),
+                                        "fell": row["fell"] == "1"})  # fmt: skip
+        text += ", stable" if stable else ""
+    return f"{text} (at {int(row['global_step']):,})"
+
+
+def robustness_summary(run_dir: Path) -> str:
+    import plot_results
+
+    text = plot_results.robustness_text(run_dir).split(" (")[0]
+    if text != "not tested" and not robustness_is_current(run_dir):
+        text += " (an older checkpoint)"
+    return text
+
+
+def run_status(args: StatusArgs) -> int:
+    out_dir = args.out_dir
+    if not out_dir.is_dir():
+        raise UsageError(f"{out_dir} is not a folder (launch writes its runs into --out-dir, default runs/grid)")
+    jobs = read_jobs(out_dir)
+    names = sorted({p.parent.name for p in out_dir.glob("*/config.json")} | set(jobs))
+    if not names:
+        print(f"{out_dir}: no runs yet")
+        return 0
+    rows = []
+    for name in names:
+        run_dir = out_dir / name
+        try:
+            config = json.loads((run_dir / "config.json").read_text())
+            total = int(config["total_timesteps"])
+        except (OSError, ValueError, KeyError):
+            config, total = {}, 0
+        done = steps_done(run_dir)
+        pid = live_trainer(run_dir)
+        live = job_state(out_dir, jobs.get(name))
+        if pid:
+            state = f"training (pid {pid})"
+        elif live:
+            state = live
+        elif total and done >= total:
+            state = "finished"
+        elif done:
+            state = "stopped (launch resumes it)"
+        else:
+            state = "not started" if not config else "started, no checkpoint yet"
+        progress = f"{done:,} / {total:,}" if total else f"{done:,}"
+        rows.append((name, progress, jump_test_summary(run_dir), robustness_summary(run_dir), state))
+    head = ("run", "steps (checkpointed)", "last jump test", "robustness", "state")
+    widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+    for r in [head, tuple("-" * w for w in widths), *rows]:
+        print("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
+    return 0
+
+
+# ============================================================================ main
+COMMANDS = {"launch": (LaunchArgs, run_launch), "status": (StatusArgs, run_status)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] not in COMMANDS:
+        print(__doc__)
+        if argv and argv[0] not in ("-h", "--help"):
+            print(f"error: the first argument must be one of {', '.join(COMMANDS)}, got {argv[0]!r}", file=sys.stderr)
+            return 2
+        return 0
+    cls, fn = COMMANDS[argv[0]]
+    args = tyro.cli(cls, args=argv[1:], prog=f"sweep.py {argv[0]}", description=cls.__doc__)
+    try:
+        return fn(args)
+    except UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

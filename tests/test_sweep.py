@@ -1,0 +1,197 @@
+"""sweep.py: the experiment grid over seeds, through submitit's local launcher (always) and a real
+one-node Slurm cluster (with RUN_SLURM_TESTS=1: tests/slurm_cluster.sh starts it)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import sweep  # noqa: E402
+
+TOTAL = 40960  # steps of each run of the Slurm grid
+TINY = "--num-envs 4 --num-steps 128 --eval-seconds 1 --env-groups 2"  # 512 steps per iteration
+
+
+def run_sweep(*args: str, env: dict[str, str] | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "sweep.py"), *args], capture_output=True, text=True, cwd=ROOT,
+                          timeout=timeout, env=env)  # fmt: skip
+
+
+def test_the_grid_keeps_the_papers_stage_ratio_and_names_runs_like_the_trainer(tmp_path):
+    specs = sweep.grid(["1leg", "2leg_ta50"], [1, 2], 6_000_000, tmp_path, 1_000_000)
+    assert [s.name for s in specs[:2]] == ["1leg_ta50_s1", "1leg_ta100_s1"]  # seed-major
+    assert len(specs) == (5 + 1) * 2
+    cmd = next(s for s in specs if s.experiment == "1leg_te150_ta50").command(cpus=1)
+    assert cmd[cmd.index("--curriculum-steps") + 1] == "2000000"  # 2M at T_E, then 4M at T_A
+    assert cmd[cmd.index("--t-e") + 1] == "150" and cmd[cmd.index("--cpus") + 1] == "1"
+    no_curriculum = next(s for s in specs if s.experiment == "1leg_ta100").command(cpus=1)
+    assert "--t-e" not in no_curriculum and "--curriculum-steps" not in no_curriculum
+    for s in specs:  # the names are ppo_jump.py's own defaults for these flags
+        import ppo_jump
+
+        legs, t_e, t_a = sweep.EXPERIMENTS[s.experiment]
+        assert ppo_jump.Args(legs=legs, t_e=t_e, t_a=t_a, seed=s.seed).default_run_name() == s.name
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--experiments", "3leg"], "unknown experiment '3leg'"),
+        (["--seeds", "-1"], "--seeds must be"),
+        (["--launcher", "pbs"], "--launcher must be local or slurm"),
+        (["--ppo-args=--seed 3"], "--ppo-args may not set --seed"),
+        (["--ppo-args=--num-envs '4"], "--ppo-args is not a valid"),
+    ],
+)
+def test_bad_input_gives_one_line(tmp_path, args, message):
+    out = run_sweep("launch", "--out-dir", str(tmp_path), *args)
+    assert out.returncode == 2 and message in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+def test_local_grid_runs_skips_what_is_finished_and_resumes_what_was_stopped(tmp_path):
+    grid_args = [
+        "--experiments",
+        "1leg_ta100",
+        "1leg_te100_ta50",
+        "--seeds",
+        "1",
+        "--total-timesteps",
+        "3072",
+        "--save-every",
+        "1536",
+        "--out-dir",
+        str(tmp_path),
+        "--cpus-per-job",
+        "1",
+        "--robustness-seeds",
+        "0",
+        f"--ppo-args={TINY}",
+    ]
+    out = run_sweep("launch", *grid_args)
+    assert out.returncode == 0, out.stdout + out.stderr
+    for name in ("1leg_ta100_s1", "1leg_te100_ta50_s1"):
+        assert sweep.steps_done(tmp_path / name) >= 3072, out.stdout
+        config = json.loads((tmp_path / name / "config.json").read_text())
+        assert config["cpus"] == 1 and config["num_envs"] == 4
+    assert json.loads((tmp_path / "1leg_te100_ta50_s1" / "config.json").read_text())["curriculum_steps"] == 1024
+    stage = [r.split(",")[2] for r in (tmp_path / "1leg_te100_ta50_s1" / "train.csv").read_text().splitlines()[1:]]
+    assert stage[0] == "1" and stage[-1] == "2"
+
+    # again, with one more seed: the finished runs are skipped, only the new one runs
+    out = run_sweep("launch", *grid_args[:4], "1", "2", *grid_args[5:])
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "1leg_ta100_s1: finished (3,072 steps), skipped" in out.stdout
+    assert "1leg_ta100_s2: starts" in out.stdout and sweep.steps_done(tmp_path / "1leg_ta100_s2") >= 3072
+
+    # a finished run without its robustness report gets it (and only that)
+    out = run_sweep("launch", "--experiments", "1leg_ta100", "--seeds", "1", *grid_args[5:-3], "--robustness-seeds",
+                    "1", f"--ppo-args={TINY}")  # fmt: skip
+    assert out.returncode == 0 and "1leg_ta100_s1: trained; its robustness report runs" in out.stdout, out.stdout
+    assert sweep.robustness_is_current(tmp_path / "1leg_ta100_s1")
+    assert sweep.steps_done(tmp_path / "1leg_ta100_s1") == 3072
+
+    # a stopped run (SIGTERM to the sweep while its trainer trains) resumes from its checkpoint
+    long_args = ["--experiments", "1leg_ta50", "--seeds", "1", "--total-timesteps", "40960", "--save-every", "20480",
+                 "--out-dir", str(tmp_path), "--robustness-seeds", "0", f"--ppo-args={TINY}"]  # fmt: skip
+    run_dir = tmp_path / "1leg_ta50_s1"
+    proc = subprocess.Popen([sys.executable, str(ROOT / "sweep.py"), "launch", *long_args], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    deadline = time.time() + 300
+    while not (run_dir / "train.csv").exists() or len((run_dir / "train.csv").read_text().splitlines()) < 4:
+        assert time.time() < deadline and proc.poll() is None, proc.communicate()[0]
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    text = proc.communicate(timeout=300)[0]
+    assert proc.returncode == 130, text
+    stopped_at = sweep.steps_done(run_dir)
+    assert 0 < stopped_at < 40960 and sweep.live_trainer(run_dir) is None, text
+    status = run_sweep("status", str(tmp_path)).stdout
+    assert "stopped (launch resumes it)" in status and "1leg_ta100_s1" in status and "finished" in status
+    out = run_sweep("launch", *long_args)
+    assert out.returncode == 0 and f"resumes at {stopped_at:,}" in out.stdout, out.stdout + out.stderr
+    assert sweep.steps_done(run_dir) >= 40960
+    resumed = json.loads((run_dir / "config.json").read_text())["resumed"]
+    assert [r["global_step"] for r in resumed] == [stopped_at]
+
+
+# ---------------------------------------------------------------------------- a real Slurm
+def slurm_env() -> dict[str, str]:
+    """Start the one-node cluster of tests/slurm_cluster.sh (or fail saying why); its environment."""
+    out = subprocess.run(["bash", str(ROOT / "tests" / "slurm_cluster.sh"), "start"], capture_output=True, text=True,
+                         timeout=600)  # fmt: skip
+    if out.returncode != 0:
+        pytest.fail(f"could not start the test Slurm cluster: {out.stderr.strip() or out.stdout.strip()}")
+    conf = out.stdout.strip().split("SLURM_CONF=")[-1].split()[0]
+    return {**os.environ, "SLURM_CONF": conf, "PATH": os.environ["PATH"] + ":/usr/sbin"}
+
+
+def signal_job(env, *cmd: str) -> subprocess.Popen:
+    """scontrol requeue / scancel --signal, not waited for: Slurm 22.05 answers a signal to an array task
+    "can not be altered now", delivers it anyway, and scancel then retries for minutes. The test checks
+    the effect."""
+    return subprocess.Popen(list(cmd), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+
+
+@pytest.mark.skipif(os.environ.get("RUN_SLURM_TESTS") != "1",
+                    reason="needs a real Slurm: RUN_SLURM_TESTS=1 starts a one-node cluster (tests/slurm_cluster.sh, "
+                           "root, Debian packages)")  # fmt: skip
+def test_slurm_grid_completes_through_a_requeue_and_a_preemption_warning(tmp_path):
+    env = slurm_env()
+    grid_args = ["--launcher", "slurm", "--experiments", "1leg_ta100", "1leg_te100_ta50", "--seeds", "1", "2",
+                 "--total-timesteps", str(TOTAL), "--save-every", "4096", "--out-dir", str(tmp_path),
+                 "--time-min", "60", "--cpus-per-job", "1", "--robustness-seeds", "0",
+                 f"--ppo-args={TINY}"]  # fmt: skip
+    out = run_sweep("launch", *grid_args, env=env)
+    assert out.returncode == 0 and "submitted 4 job(s)" in out.stdout, out.stdout + out.stderr
+    jobs = json.loads((tmp_path / "sweep_jobs.json").read_text())
+    assert "_" in jobs["1leg_ta100_s1"]["job_id"]  # one array
+    try:
+        check_the_grid_through_stops(env, tmp_path, jobs, grid_args)
+    finally:  # leave no job of a failed test behind on the cluster
+        subprocess.run(["scancel", jobs["1leg_ta100_s1"]["job_id"].split("_")[0]], env=env, timeout=60)
+
+
+def check_the_grid_through_stops(env, tmp_path, jobs, grid_args) -> None:
+
+    # once two runs have a checkpoint mid-run: one is requeued by Slurm (SIGTERM, then requeue), the
+    # other gets the warning Slurm sends before a time limit or preemption (SIGUSR2: submitit checkpoints
+    # and requeues it)
+    victims = {"1leg_ta100_s1": ["scontrol", "requeue"], "1leg_ta100_s2": ["scancel", "--signal=USR2"]}
+    stopped_at: dict[str, int] = {}
+    signallers = []
+    deadline = time.time() + 300
+    while len(stopped_at) < len(victims):
+        assert time.time() < deadline, run_sweep("status", str(tmp_path), env=env).stdout
+        for name, cmd in victims.items():
+            done = sweep.steps_done(tmp_path / name)
+            if name not in stopped_at and 0 < done < TOTAL // 2 and sweep.live_trainer(tmp_path / name):
+                signallers.append(signal_job(env, *cmd, jobs[name]["job_id"]))
+                stopped_at[name] = done
+        time.sleep(0.2)
+
+    deadline = time.time() + 900  # a requeued job is held about 120 s before it runs again
+    while not all(sweep.steps_done(tmp_path / n) >= TOTAL for n in jobs):
+        assert time.time() < deadline, run_sweep("status", str(tmp_path), env=env).stdout
+        time.sleep(2)
+    for p in signallers:
+        p.kill()
+    status = run_sweep("status", str(tmp_path), env=env).stdout
+    assert status.count("finished") + status.count("running") == 4, status
+    for name in victims:
+        lines = (tmp_path / name / "sweep.log").read_text().splitlines()
+        assert len(lines) == 2, lines  # the job ran twice
+        resumed = json.loads((tmp_path / name / "config.json").read_text()).get("resumed", [])
+        assert resumed and resumed[0]["global_step"] >= stopped_at[name], (name, resumed, stopped_at)
+    # run again: everything is finished, nothing is submitted
+    out = run_sweep("launch", *grid_args, env=env)
+    assert out.returncode == 0 and "nothing to run" in out.stdout, out.stdout
