@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import signal
 import socket
@@ -34,6 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 import tyro
 
 REPO = Path(__file__).resolve().parent
@@ -550,8 +552,158 @@ def run_status(args: StatusArgs) -> int:
     return 0
 
 
+# ============================================================================ summary
+@dataclass
+class SummaryArgs:
+    """The grid's results per experiment (mean +- std over seeds) and a verdict on each of the paper's claims,
+    as Markdown (README). Counts finished runs only."""
+
+    out_dir: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="OUT_DIR")] = Path("runs/grid")
+    """the grid's folder (launch's --out-dir)"""
+
+
+@dataclass
+class RunResult:
+    name: str
+    seed: int
+    finished: bool
+    steps: int
+    final: float  # jump height of the last jump test (the final checkpoint, at T_A) [m]
+    best: float  # highest jump height of any jump test of the run [m]
+    fell: bool  # in the last jump test
+    stable: bool | None  # the last jump test is a stable jump in place (None: not logged)
+    robust: str  # "passes", "fails", "no jump to test", "not tested"
+    minutes: float  # training wall time
+
+
+def read_results(out_dir: Path) -> dict[str, list[RunResult]]:
+    """Every run of the grid folder, by experiment name."""
+    import evaluate
+    import plot_results
+
+    by_experiment: dict[str, list[RunResult]] = {}
+    for run in plot_results.load_runs(out_dir):
+        experiment, _, seed = run.folder.name.rpartition("_s")
+        if experiment not in EXPERIMENTS or not seed.isdigit() or plot_results.table_length(run.eval) == 0:
+            continue
+        ev = run.eval
+        last = {k: float(plot_results.column(ev, k)[-1]) for k in ev}
+        stable = None
+        if "apex_tilt_deg" in ev and all(math.isfinite(last[k]) for k in ("apex_tilt_deg", "yaw_drift_deg")):
+            stable = evaluate.jumps_stably({**last, "fell": last["fell"] > 0})
+        total = int(run.config.get("total_timesteps", 0))
+        done = steps_done(run.folder)
+        robust = plot_results.robustness_text(run.folder).split(" (")[0]
+        if robust != "not tested" and not robustness_is_current(run.folder):
+            robust = "not tested"  # a report of an earlier checkpoint
+        heights = plot_results.column(ev, "max_jump_height")
+        by_experiment.setdefault(experiment, []).append(RunResult(
+            run.folder.name, int(seed), bool(total) and done >= total, done, last["max_jump_height"],
+            float(np.nanmax(heights)), last["fell"] > 0, stable, robust,
+            plot_results.training_seconds(run.train) / 60))  # fmt: skip
+    return {e: sorted(by_experiment[e], key=lambda r: r.seed) for e in EXPERIMENTS if e in by_experiment}
+
+
+def mean_std(xs: list[float], unit: str = " m", fmt: str = ".3f") -> str:
+    if not xs:
+        return "-"
+    if len(xs) == 1:
+        return f"{xs[0]:{fmt}}{unit}"
+    return f"{np.mean(xs):{fmt}} ± {np.std(xs, ddof=1):{fmt}}{unit}"
+
+
+def higher(a: list[float], b: list[float]) -> str:
+    """Verdict on "a is higher than b" over seeds: every seed of a above every seed of b ("holds"; with 3
+    seeds each, chance alone does that once in 20), every one below ("does not hold"), else "unclear"."""
+    if len(a) < 2 or len(b) < 2:
+        return "unclear (fewer than 2 finished seeds)"
+    if min(a) > max(b):
+        return "holds"
+    if max(a) < min(b):
+        return "does not hold"
+    return "unclear (the seeds overlap)"
+
+
+def claims(results: dict[str, list[RunResult]]) -> list[tuple[str, str, str]]:
+    """(claim, verdict, the numbers behind it) for the paper's four comparisons (Sect. 5)."""
+
+    def final(e: str) -> list[float]:
+        return [r.final for r in results.get(e, []) if r.finished]
+
+    def numbers(*es: str) -> str:
+        return "; ".join(f"{e}: {mean_std(final(e))} (n={len(final(e))})" for e in es)
+
+    out = []
+    v1, v2 = higher(final("1leg_ta100"), final("1leg_ta50")), higher(final("1leg_ta150"), final("1leg_ta100"))
+    verdict = v1 if v1 == v2 else ("does not hold" if "does not hold" in (v1, v2) else f"unclear (50→100: {v1}; "
+                                                                                         f"100→150: {v2})")  # fmt: skip
+    out.append(("one leg: a higher limit jumps higher (50 < 100 < 150 N·m; paper 0.226, 0.663, 0.920 m)", verdict,
+                numbers("1leg_ta50", "1leg_ta100", "1leg_ta150")))  # fmt: skip
+    out.append(("one leg: 100→50 beats 50 N·m alone (paper 0.391 vs 0.236 m)",
+                higher(final("1leg_te100_ta50"), final("1leg_ta50")), numbers("1leg_te100_ta50", "1leg_ta50")))
+    out.append(("one leg: 150→50 gains less than 100→50 (paper +32 % vs +66 % over 50 N·m alone)",
+                higher(final("1leg_te100_ta50"), final("1leg_te150_ta50")),
+                numbers("1leg_te100_ta50", "1leg_te150_ta50")))  # fmt: skip
+
+    def stable(e: str) -> tuple[int, int]:
+        rs = [r for r in results.get(e, []) if r.finished and r.stable is not None]
+        return sum(r.stable for r in rs), len(rs)
+
+    (k1, n1), others = stable("2leg_te100_ta50"), [stable("2leg_ta50"), stable("2leg_te150_ta50")]
+    if n1 < 2 or any(n < 2 for _, n in others):
+        v4 = "unclear (fewer than 2 finished seeds)"
+    elif 2 * k1 > n1 and all(k == 0 for k, _ in others):
+        v4 = "holds"
+    elif k1 == 0 or any(k / n >= k1 / n1 for k, n in others):
+        v4 = "does not hold"
+    else:
+        v4 = "unclear"
+    out.append(("two legs: a stable jump in place only with 100→50 (not with 50 alone or 150→50)", v4,
+                "; ".join(f"{e}: {k} of {n} stable" for e, (k, n) in
+                          zip(("2leg_te100_ta50", "2leg_ta50", "2leg_te150_ta50"), [(k1, n1), *others]))))  # fmt: skip
+    return out
+
+
+def summary_markdown(out_dir: Path) -> str:
+    import plot_results
+
+    results = read_results(out_dir)
+    if not results:
+        raise UsageError(f"{out_dir}: no grid runs with a jump test yet (launch writes them)")
+    lines = ["| experiment | finished runs | final jump test | best jump test | final tests that fell | "
+             "stable in place | robustness report passes | training time per run | paper, 30M steps |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for e, rs in results.items():
+        done = [r for r in rs if r.finished]
+        legs, t_e, t_a = EXPERIMENTS[e]
+        unfinished = len(rs) - len(done)
+        count = f"{len(done)}" + (f" (+{unfinished} unfinished)" if unfinished else "")
+        stable = [r.stable for r in done if r.stable is not None]
+        tested = [r for r in done if r.robust != "not tested"]
+        lines.append(
+            f"| {e} | {count} | {mean_std([r.final for r in done])} | {mean_std([r.best for r in done])} | "
+            f"{sum(r.fell for r in done)} of {len(done)} | "
+            f"{f'{sum(stable)} of {len(stable)}' if stable else '-'} | "
+            f"{sum(r.robust == 'passes' for r in tested)} of {len(tested)} | "
+            f"{mean_std([r.minutes for r in done], ' min', '.0f')} | "
+            f"{plot_results.PAPER_RESULTS.get((legs, t_e, t_a), '-')} |"
+        )
+    lines += ["", "| the paper's claim | verdict | final jump test, mean ± std over finished seeds |",
+              "| --- | --- | --- |"]  # fmt: skip
+    lines += [f"| {c} | {v} | {n} |" for c, v, n in claims(results)]
+    return "\n".join(lines)
+
+
+def run_summary(args: SummaryArgs) -> int:
+    if not args.out_dir.is_dir():
+        raise UsageError(f"{args.out_dir} is not a folder (launch writes its runs into --out-dir, default runs/grid)")
+    print(summary_markdown(args.out_dir))
+    return 0
+
+
 # ============================================================================ main
-COMMANDS = {"launch": (LaunchArgs, run_launch), "status": (StatusArgs, run_status)}
+COMMANDS = {"launch": (LaunchArgs, run_launch), "status": (StatusArgs, run_status),
+            "summary": (SummaryArgs, run_summary)}
 
 
 def main(argv: list[str] | None = None) -> int:

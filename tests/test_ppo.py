@@ -64,6 +64,25 @@ def test_tiny_run_writes_every_file(tmp_path, legs, t_e):
             assert np.isfinite(float(r[col])), col
 
 
+@pytest.mark.parametrize("legs", [1, 2])
+def test_standing_init_action_holds_the_standing_pose(tmp_path, legs):
+    args = tiny_args(tmp_path, legs=legs, t_a=50.0, total_timesteps=512, save_every=512, init_action="standing")
+    run_dir = ppo_jump.train(args)
+    act, _ = ppo_jump.load_policy(run_dir / "checkpoints" / "ckpt_000000000.pt")
+    env = ppo_jump.RangerJumpEnv(legs=legs, torque_limit=50.0)
+    obs, _ = env.reset(seed=0)
+    standing = env.action_for(env.config["init_pose_deg"], 0.5)
+    for _ in range(100):  # 2 s: the untrained policy's mean action stays near the standing pose's
+        a = act(obs)
+        assert np.abs(a - standing).max() < 0.1
+        obs, _, terminated, _, _ = env.step(a)
+        assert not terminated
+    env.close()
+    zero = ppo_jump.load_policy(ppo_jump.train(tiny_args(tmp_path, legs=legs, t_a=50.0, total_timesteps=512,
+                                run_name="zero")) / "checkpoints" / "ckpt_000000000.pt")[0]  # fmt: skip
+    assert np.abs(zero(obs)).max() < 0.1  # the default: every joint at mid-range
+
+
 class LimitRecordingEnv(ppo_jump.RangerJumpEnv):
     """Records the torque limit of every step it takes (in-process runs only)."""
 
@@ -221,6 +240,7 @@ def test_existing_run_is_not_overwritten(tmp_path):
         (["--env-kwargs", '{"legs": 2}'], "unknown argument"),
         (["--eval-seconds", "nan"], "--eval-seconds must be a finite number"),
         (["--seed", "-1"], "--seed must be >= 0"),
+        (["--init-action", "crouch"], "--init-action must be one of zero, standing"),
     ],
 )  # fmt: skip
 def test_bad_input_is_one_line_and_exit_2(tmp_path, flags, message):

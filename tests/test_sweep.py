@@ -43,6 +43,37 @@ def test_the_grid_keeps_the_papers_stage_ratio_and_names_runs_like_the_trainer(t
         assert ppo_jump.Args(legs=legs, t_e=t_e, t_a=t_a, seed=s.seed).default_run_name() == s.name
 
 
+def result(name: str, seed: int, final: float, stable: bool | None = None, finished: bool = True):
+    return sweep.RunResult(f"{name}_s{seed}", seed, finished, 100, final, final, False, stable, "passes", 1.0)
+
+
+def test_claim_verdicts_need_every_seed_on_one_side():
+    assert sweep.higher([0.5, 0.6, 0.7], [0.1, 0.2, 0.3]) == "holds"
+    assert sweep.higher([0.1, 0.2, 0.3], [0.5, 0.6, 0.7]) == "does not hold"
+    assert sweep.higher([0.1, 0.6, 0.3], [0.5, 0.2, 0.7]).startswith("unclear")
+    assert sweep.higher([0.9], [0.1, 0.2]).startswith("unclear (fewer")
+    results = {
+        "1leg_ta50": [result("1leg_ta50", s, h) for s, h in ((1, 0.20), (2, 0.25), (3, 0.22))],
+        "1leg_ta100": [result("1leg_ta100", s, h) for s, h in ((1, 0.60), (2, 0.70), (3, 0.65))],
+        "1leg_ta150": [result("1leg_ta150", s, h) for s, h in ((1, 0.90), (2, 0.95), (3, 0.62))],  # overlaps 100
+        "1leg_te100_ta50": [result("1leg_te100_ta50", 1, 0.40), result("1leg_te100_ta50", 2, 0.35),
+                            result("1leg_te100_ta50", 3, 9.9, finished=False)],  # unfinished: not counted
+        "2leg_te100_ta50": [result("2leg_te100_ta50", s, 0.25, True) for s in (1, 2)],
+        "2leg_ta50": [result("2leg_ta50", s, 0.1, False) for s in (1, 2)],
+        "2leg_te150_ta50": [result("2leg_te150_ta50", 1, 0.1, False), result("2leg_te150_ta50", 2, 0.2, True)],
+    }
+    verdicts = [v for _, v, _ in sweep.claims(results)]
+    assert verdicts[0].startswith("unclear") and "100→150: unclear" in verdicts[0]
+    assert verdicts[1] == "holds"  # 0.35-0.40 above 0.20-0.25; the unfinished 9.9 is left out
+    assert verdicts[2].startswith("unclear (fewer")  # no 150→50 runs
+    assert verdicts[3] == "unclear"  # 100→50 jumps stably in 2 of 2, but 150→50 too in 1 of 2
+    results["2leg_te100_ta50"] = [result("2leg_te100_ta50", s, 0.25, s == 1) for s in (1, 2)]
+    assert sweep.claims(results)[3][1] == "does not hold"  # 1 of 2 each: 100→50 does no better
+    results["2leg_te150_ta50"] = [result("2leg_te150_ta50", s, 0.1, False) for s in (1, 2)]
+    results["2leg_te100_ta50"] = [result("2leg_te100_ta50", s, 0.25, True) for s in (1, 2, 3)]
+    assert sweep.claims(results)[3][1] == "holds"
+
+
 @pytest.mark.parametrize(
     "args, message",
     [
