@@ -52,6 +52,7 @@ from matplotlib.figure import Figure
 
 CONFIG_FILE, TRAIN_FILE, EVAL_FILE = "config.json", "train.csv", "eval.csv"
 FIGURE_FORMATS = ("png", "pdf")
+DEFAULT_EXCLUDE = ("archive", "exploration", "grid")  # results/ subfolders that are not the reference runs
 # Pixel sizes of the saved PNGs (width, height) and their dpi; the PDFs have the same inch size.
 FIG6_PIXELS, FIG6_DPI = (960, 660), 150
 TRAIN_PIXELS, TRAIN_DPI = (1500, 840), 100
@@ -614,9 +615,10 @@ class PlotArgs:
     """moving-average window for training curves, in PPO iterations (1: no smoothing)"""
     training_figures: bool = True
     """also draw one training-curve figure per run"""
-    exclude: tuple[str, ...] = ("archive",)
-    """subfolders of FOLDER to leave out, by name or glob pattern; default: the superseded runs in archive/
-    (pass --exclude with nothing after it to include them)"""
+    exclude: tuple[str, ...] = DEFAULT_EXCLUDE
+    """subfolders of FOLDER to leave out, by name or glob pattern; default: the superseded runs in archive/,
+    the exploration runs in exploration/ and the seed grid in grid/ (plot it on its own: FOLDER/grid; pass
+    --exclude with nothing after it to include them all)"""
 
 
 def plot_folder(args: PlotArgs) -> int:
@@ -766,9 +768,10 @@ class TableArgs:
 
     folder: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="FOLDER")]
     """results folder to scan (one run, or run folders up to two levels below it)"""
-    exclude: tuple[str, ...] = ("archive",)
-    """subfolders of FOLDER to leave out, by name or glob pattern; default: the superseded runs in archive/
-    (pass --exclude with nothing after it to include them)"""
+    exclude: tuple[str, ...] = DEFAULT_EXCLUDE
+    """subfolders of FOLDER to leave out, by name or glob pattern; default: the superseded runs in archive/,
+    the exploration runs in exploration/ and the seed grid in grid/ (plot it on its own: FOLDER/grid; pass
+    --exclude with nothing after it to include them all)"""
 
 
 def print_table(args: TableArgs) -> int:

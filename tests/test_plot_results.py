@@ -471,12 +471,19 @@ def test_table_of_a_missing_folder_exits_2(tmp_path: Path) -> None:
 
 def test_exclude_leaves_subfolders_out(tmp_path: Path) -> None:
     write_run(tmp_path / "a_100", t_a=100.0)
-    write_run(tmp_path / "exploration" / "e1", t_a=100.0)
-    code, out, err = run_main(["table", str(tmp_path), "--exclude", "explor*"])
+    write_run(tmp_path / "extras" / "e1", t_a=100.0)
+    code, out, err = run_main(["table", str(tmp_path), "--exclude", "extr*"])
     assert code == 0, err
     assert "a_100" in out and "e1" not in out
     code, out, _ = run_main(["table", str(tmp_path)])
-    assert "exploration/e1" in out
+    assert "extras/e1" in out
+    # exploration runs and the seed grid are not reference runs: left out unless asked for
+    write_run(tmp_path / "exploration" / "x1", t_a=100.0)
+    write_run(tmp_path / "grid" / "g1", t_a=100.0)
+    code, out, _ = run_main(["table", str(tmp_path)])
+    assert "x1" not in out and "g1" not in out
+    code, out, _ = run_main(["table", str(tmp_path), "--exclude"])
+    assert "exploration/x1" in out and "grid/g1" in out
 
 
 def test_archived_runs_stay_out_unless_asked_for(tmp_path: Path) -> None:
