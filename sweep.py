@@ -160,6 +160,27 @@ def robustness_is_current(run_dir: Path) -> bool:
         return False
 
 
+def resume_problem(spec: RunSpec) -> str | None:
+    """Why ppo_jump.py would refuse to resume this run with the sweep's flags (None: it would not)."""
+    import contextlib
+    import io
+
+    import ppo_jump
+
+    if not latest_checkpoint_step(spec.run_dir):
+        return None  # nothing to resume: the run starts afresh
+    try:
+        saved = json.loads((spec.run_dir / "config.json").read_text())
+        args = tyro.cli(ppo_jump.Args, args=spec.command(1)[2:])
+        with contextlib.redirect_stdout(io.StringIO()):
+            ppo_jump.resume_settings(args, saved)
+    except ppo_jump.UsageError as e:
+        return str(e)
+    except (OSError, ValueError) as e:
+        return f"its config.json is unreadable ({e})"
+    return None
+
+
 def live_trainer(run_dir: Path) -> int | None:
     """The pid of a ppo_jump.py process training `run_dir` on this machine, if any."""
     import ppo_jump
@@ -301,7 +322,18 @@ def job_state(out_dir: Path, record: dict[str, Any] | None) -> str | None:
         if state in SLURM_ACTIVE:
             return f"queued (Slurm job {record['job_id']}, {state})"
         return None
-    return None  # local jobs: the trainer's own pid file says whether it runs (live_trainer)
+    # local: queued while the launcher that holds it is alive (the trainer's pid file says when it trains)
+    if record.get("host") == socket.gethostname() and pid_alive(record.get("launcher_pid")):
+        return f"queued (local launcher, pid {record['launcher_pid']})"
+    return None
+
+
+def pid_alive(pid: Any) -> bool:
+    try:
+        os.kill(int(pid), 0)
+        return True
+    except (TypeError, ValueError, OSError):
+        return False
 
 
 # ============================================================================ launch
@@ -379,6 +411,11 @@ def run_launch(args: LaunchArgs) -> int:
         done = steps_done(spec.run_dir)
         live = job_state(out_dir, jobs.get(spec.name))
         pid = live_trainer(spec.run_dir)
+        problem = resume_problem(spec)
+        if problem:
+            why = problem.split("; ")[0].removeprefix("--resume: ")
+            raise UsageError(f"{spec.name} was made with other settings than this sweep's ({why}); give the sweep "
+                             "the run's settings, or use another --out-dir")  # fmt: skip
         if done >= spec.total_timesteps and (not spec.robustness_seeds or robustness_is_current(spec.run_dir)):
             print(f"{spec.name}: finished ({done:,} steps), skipped")
         elif live or pid:
@@ -440,13 +477,16 @@ def launch_local(args: LaunchArgs, todo: list[RunSpec], folder: Path, jobs: dict
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, interrupt)
+    for spec in todo:  # a second launch leaves them to this one
+        jobs[spec.name] = {"launcher": "local", "host": socket.gethostname(), "launcher_pid": os.getpid(),
+                           "submitted": time.strftime("%Y-%m-%d %H:%M:%S")}  # fmt: skip
+    write_jobs(out_dir, jobs)
     try:
         while pending or running:
             while pending and len(running) < at_once:
                 spec = pending.pop(0)
                 job = ex.submit(TrainJob(spec, args.cpus_per_job))
-                jobs[spec.name] = {"launcher": "local", "job_id": job.job_id, "host": socket.gethostname(),
-                                   "submitted": time.strftime("%Y-%m-%d %H:%M:%S")}  # fmt: skip
+                jobs[spec.name] |= {"job_id": job.job_id, "started": time.strftime("%Y-%m-%d %H:%M:%S")}
                 write_jobs(out_dir, jobs)
                 running.append((spec, job))
                 print(f"{spec.name}: started (local job {job.job_id}, log {job.paths.stdout})", flush=True)
@@ -535,10 +575,10 @@ def run_status(args: StatusArgs) -> int:
         live = job_state(out_dir, jobs.get(name))
         if pid:
             state = f"training (pid {pid})"
+        elif total and done >= total:
+            state = "finished" if not live else f"finished; its job is still {live.split(' (')[0]} (the report)"
         elif live:
             state = live
-        elif total and done >= total:
-            state = "finished"
         elif done:
             state = "stopped (launch resumes it)"
         else:

@@ -124,6 +124,11 @@ def test_local_grid_runs_skips_what_is_finished_and_resumes_what_was_stopped(tmp
     assert "1leg_ta100_s1: finished (3,072 steps), skipped" in out.stdout
     assert "1leg_ta100_s2: starts" in out.stdout and sweep.steps_done(tmp_path / "1leg_ta100_s2") >= 3072
 
+    # the same runs with other settings: refused in one line, nothing runs
+    out = run_sweep("launch", *grid_args[:-1], "--ppo-args=--num-envs 8 --num-steps 128")
+    assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stdout + out.stderr
+    assert "1leg_ta100_s1 was made with other settings" in out.stderr and "--num-envs is 8" in out.stderr
+
     # a finished run without its robustness report gets it (and only that)
     out = run_sweep("launch", "--experiments", "1leg_ta100", "--seeds", "1", *grid_args[5:-3], "--robustness-seeds",
                     "1", f"--ppo-args={TINY}")  # fmt: skip
