@@ -64,6 +64,12 @@ class UsageError(Exception):
 
 
 # ============================================================================ the grid
+def repo_relative(path: str | Path) -> str:
+    """A path as the commands (run in the repository) write it: relative when it lies inside it."""
+    p = Path(path).resolve()
+    return str(p.relative_to(REPO)) if p.is_relative_to(REPO) else str(p)
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """One run of the grid: an experiment, a seed and the step budget."""
@@ -87,18 +93,18 @@ class RunSpec:
     def command(self, cpus: int) -> list[str]:
         """The ppo_jump.py command of this run (with --resume: it starts afresh when there is nothing to resume)."""
         legs, t_e, t_a = EXPERIMENTS[self.experiment]
-        cmd = [sys.executable, str(TRAINER), "--legs", str(legs), "--t-a", f"{t_a:g}"]
+        cmd = [sys.executable, TRAINER.name, "--legs", str(legs), "--t-a", f"{t_a:g}"]  # run in REPO
         if t_e is not None:  # the paper's 10M + 20M, scaled: a third of the run at T_E
             cmd += ["--t-e", f"{t_e:g}", "--curriculum-steps", str(round(self.total_timesteps / 3))]
         cmd += ["--total-timesteps", str(self.total_timesteps), "--seed", str(self.seed),
-                "--results-dir", self.out_dir, "--run-name", self.name, "--save-every", str(self.save_every),
-                "--cpus", str(cpus), *self.extra_args, "--resume"]  # fmt: skip
+                "--results-dir", repo_relative(self.out_dir), "--run-name", self.name,
+                "--save-every", str(self.save_every), "--cpus", str(cpus), *self.extra_args, "--resume"]  # fmt: skip
         return cmd
 
     def robustness_command(self, cpus: int) -> list[str]:
         """evaluate.py's robustness report of the final checkpoint (finer solves, perturbations, 5 reset seeds)."""
         ckpt = self.run_dir / "checkpoints" / f"ckpt_{latest_checkpoint_step(self.run_dir):09d}.pt"
-        return [sys.executable, str(REPO / "evaluate.py"), "robustness", str(ckpt), "--seeds",
+        return [sys.executable, "evaluate.py", "robustness", repo_relative(ckpt), "--seeds",
                 str(self.robustness_seeds), "--jobs", str(cpus)]  # fmt: skip
 
 
