@@ -161,7 +161,8 @@ def header(name: str) -> str:
 
 def one_leg() -> str:
     """Planar robot: world -> slider_x -> slider_z -> pitch -> pelvis, one leg without HAA."""
-    big = 10.0  # the dummy sliders are unbounded in practice
+    big = 1000.0  # the dummy sliders: far beyond the 200 m ground plane (at +-10 m a 30-s test of a hop
+    # forward or backward ran into the end of the rail and fell there)
     s = header("ranger_max_1leg")
     s += link("world", None) + link("slider_x", None) + link("slider_z", None)
     s += joint("planar_x", "prismatic", "world", "slider_x", (0, 0, 0), (1, 0, 0), limit_raw=(-big, big))

@@ -32,14 +32,14 @@
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
     <dynamics damping="0" friction="0"/>
-    <limit lower="-10" upper="10" effort="150" velocity="200"/>
+    <limit lower="-1000" upper="1000" effort="150" velocity="200"/>
   </joint>
   <joint name="planar_z" type="prismatic">
     <parent link="slider_x"/><child link="slider_z"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
     <dynamics damping="0" friction="0"/>
-    <limit lower="-10" upper="10" effort="150" velocity="200"/>
+    <limit lower="-1000" upper="1000" effort="150" velocity="200"/>
   </joint>
   <link name="pelvis">
     <inertial><origin xyz="0 0 0" rpy="0 0 0"/><mass value="2"/><inertia ixx="0.0112667" ixy="0" ixz="0" iyy="0.00406667" iyz="0" izz="0.012"/></inertial>
