@@ -710,6 +710,10 @@ def claims(results: dict[str, list[RunResult]]) -> list[tuple[str, str, str]]:
     return out
 
 
+def count_of(flags: list[bool]) -> str:
+    return f"{sum(flags)} of {len(flags)}" if flags else "-"
+
+
 def summary_markdown(out_dir: Path) -> str:
     import plot_results
 
@@ -728,9 +732,8 @@ def summary_markdown(out_dir: Path) -> str:
         tested = [r for r in done if r.robust != "not tested"]
         lines.append(
             f"| {e} | {count} | {mean_std([r.final for r in done])} | {mean_std([r.best for r in done])} | "
-            f"{sum(r.fell for r in done)} of {len(done)} | "
-            f"{f'{sum(stable)} of {len(stable)}' if stable else '-'} | "
-            f"{sum(r.robust == 'passes' for r in tested)} of {len(tested)} | "
+            f"{count_of([r.fell for r in done])} | {count_of(stable)} | "
+            f"{count_of([r.robust == 'passes' for r in tested])} | "
             f"{mean_std([r.minutes for r in done], ' min', '.0f')} | "
             f"{plot_results.PAPER_RESULTS.get((legs, t_e, t_a), '-')} |"
         )

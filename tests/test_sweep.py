@@ -159,6 +159,12 @@ def test_local_grid_runs_skips_what_is_finished_and_resumes_what_was_stopped(tmp
     resumed = json.loads((run_dir / "config.json").read_text())["resumed"]
     assert [r["global_step"] for r in resumed] == [stopped_at]
 
+    summary = run_sweep("summary", str(tmp_path)).stdout
+    assert "| 1leg_ta100 | 2 |" in summary and "| 1leg_ta50 | 1 |" in summary, summary
+    row = next(line for line in summary.splitlines() if line.startswith("| 1leg_ta100 |")).split("|")
+    assert row[7].strip().endswith("of 1")  # robustness: s1's report counts, s2 has none
+    assert "one leg: 100→50 beats 50 N·m alone" in summary and "unclear (fewer than 2 finished seeds)" in summary
+
 
 # ---------------------------------------------------------------------------- a real Slurm
 def slurm_env() -> dict[str, str]:
