@@ -517,7 +517,12 @@ def launch_local(args: LaunchArgs, todo: list[RunSpec], folder: Path, jobs: dict
             while live_trainer(spec.run_dir):
                 time.sleep(0.5)
             print(f"{spec.name}: stopped at {steps_done(spec.run_dir):,} steps", flush=True)
-            job.cancel()
+            for _ in range(20):  # the job returns by itself once its trainer is gone
+                if job.done():
+                    break
+                time.sleep(0.5)
+            else:
+                job.cancel()
         return 130
     if failed:
         print(f"{len(failed)} run(s) failed: {', '.join(failed)}", file=sys.stderr)
