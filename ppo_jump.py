@@ -515,8 +515,6 @@ class VecEnv:
                  seed: int, make_env=RangerJumpEnv) -> None:  # fmt: skip
         probe = make_env(legs=legs, torque_limit=torque_limit, **env_kwargs)
         self.single_observation_space, self.single_action_space = probe.observation_space, probe.action_space
-        self.standing_action = (probe.action_for(probe.config["init_pose_deg"], 0.5)  # for --init-action standing
-                                if hasattr(probe, "action_for") else None)  # fmt: skip
         probe.close()
         self.num_envs, self.num_groups, self.num_workers = num_envs, num_groups, num_workers
         bounds = np.cumsum([0] + [len(c) for c in np.array_split(np.arange(num_envs), num_groups)])
@@ -1021,15 +1019,20 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
     env_seed = args.seed * 1000
     if start_ckpt is not None:
         env_seed = int(np.random.SeedSequence([args.seed, first_iteration]).generate_state(1)[0]) % 2**31
+    standing = None  # --init-action standing: the action that holds the standing pose at half torque
+    if args.init_action == "standing" and start_ckpt is None:
+        probe = make_env(legs=args.legs, torque_limit=limit, **env_config)
+        if not hasattr(probe, "action_for"):
+            raise UsageError("--init-action standing needs an env with action_for() (RangerJumpEnv)")
+        standing = probe.action_for(probe.config["init_pose_deg"], 0.5)
+        probe.close()
     envs = VecEnv(args.num_envs, args.env_groups, args.num_workers, args.legs, limit, env_config, env_seed, make_env)
     obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
 
     agent = Agent(obs_dim, act_dim, args.hidden, args.init_log_std)
-    if args.init_action == "standing" and start_ckpt is None:  # the last layer's weights are ~0.01: its bias
-        if envs.standing_action is None:  # is the mean action
-            raise UsageError("--init-action standing needs an env with action_for() (RangerJumpEnv)")
+    if standing is not None:  # the last layer's weights are ~0.01: its bias is the mean action
         with torch.no_grad():
-            agent.actor_mean[-1].bias.copy_(torch.as_tensor(envs.standing_action))
+            agent.actor_mean[-1].bias.copy_(torch.as_tensor(standing))
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5, fused=True)
     ret_rms = RunningMeanStd(())
     if start_ckpt is not None:

@@ -22,10 +22,10 @@ test, state.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
+import shlex
 import signal
 import socket
 import subprocess
@@ -139,13 +139,21 @@ def latest_checkpoint_step(run_dir: Path) -> int | None:
     return max(steps) if steps else None
 
 
-def last_row(path: Path) -> dict[str, str] | None:
-    try:
-        with path.open(newline="") as f:
-            rows = list(csv.DictReader(f))
-    except OSError:
+def last_jump_test(run_dir: Path) -> dict[str, float] | None:
+    """The last row of the run's eval.csv (the jump test of its latest checkpoint), as numbers; None if none."""
+    import plot_results
+
+    table = plot_results.read_csv_table(run_dir / "eval.csv")
+    return {k: float(v[-1]) for k, v in table.items()} if plot_results.table_length(table) else None
+
+
+def stable_in_place(test: dict[str, float]) -> bool | None:
+    """evaluate.jumps_stably of a logged jump test; None for a log from before the stability columns."""
+    import evaluate
+
+    if not all(math.isfinite(test.get(k, math.nan)) for k in ("apex_tilt_deg", "yaw_drift_deg")):
         return None
-    return rows[-1] if rows else None
+    return evaluate.jumps_stably({**test, "fell": test["fell"] > 0})
 
 
 def steps_done(run_dir: Path) -> int:
@@ -308,12 +316,12 @@ SLURM_ACTIVE = {"PENDING", "RUNNING", "REQUEUED", "REQUEUE_HOLD", "REQUEUE_FED",
 
 
 def slurm_state(out_dir: Path, job_id: str) -> str:
-    """Slurm's state of a job (sacct, through submitit), "UNKNOWN" if it cannot be read."""
+    """Slurm's state of a job from its accounting (sacct), "UNKNOWN" if it cannot be read."""
     try:
-        import submitit
-
-        return str(submitit.SlurmJob(out_dir / ".submitit", job_id).state)
-    except Exception:  # no Slurm here, or no accounting: say so rather than fail
+        out = subprocess.run(["sacct", "-n", "-X", "-P", "-o", "State", "-j", job_id], capture_output=True,
+                             text=True, timeout=30)  # fmt: skip
+        return out.stdout.split()[0] if out.returncode == 0 and out.stdout.split() else "UNKNOWN"
+    except (OSError, subprocess.TimeoutExpired):  # no Slurm here: say so rather than fail
         return "UNKNOWN"
 
 
@@ -387,8 +395,6 @@ def cpu_count() -> int:
 
 
 def check_launch(args: LaunchArgs) -> list[RunSpec]:
-    import shlex
-
     if args.launcher not in ("local", "slurm"):
         raise UsageError(f"--launcher must be local or slurm, got {args.launcher!r}")
     if args.cpus_per_job <= 0 or args.jobs < 0:
@@ -540,19 +546,12 @@ class StatusArgs:
 
 
 def jump_test_summary(run_dir: Path) -> str:
-    row = last_row(run_dir / "eval.csv")
-    if row is None:
+    test = last_jump_test(run_dir)
+    if test is None:
         return "-"
-    fell = row["fell"] == "1"
-    text = f"{float(row['max_jump_height']):.3f} m, {row['num_jumps']} flights, {'fell' if fell else 'no fall'}"
-    if row.get("apex_tilt_deg"):
-        import evaluate
-
-        stable = evaluate.jumps_stably({k: float(row[k]) for k in ("apex_tilt_deg", "yaw_drift_deg",
-                                        "horizontal_drift_m")} | {"num_jumps": int(row["num_jumps"]),
-                                        "fell": row["fell"] == "1"})  # fmt: skip
-        text += ", stable" if stable else ""
-    return f"{text} (at {int(row['global_step']):,})"
+    text = (f"{test['max_jump_height']:.3f} m, {test['num_jumps']:.0f} flights, "
+            f"{'fell' if test['fell'] > 0 else 'no fall'}{', stable' if stable_in_place(test) else ''}")  # fmt: skip
+    return f"{text} (at {test['global_step']:,.0f})"
 
 
 def robustness_summary(run_dir: Path) -> str:
@@ -629,7 +628,6 @@ class RunResult:
 
 def read_results(out_dir: Path) -> dict[str, list[RunResult]]:
     """Every run of the grid folder, by experiment name."""
-    import evaluate
     import plot_results
 
     by_experiment: dict[str, list[RunResult]] = {}
@@ -638,10 +636,8 @@ def read_results(out_dir: Path) -> dict[str, list[RunResult]]:
         if experiment not in EXPERIMENTS or not seed.isdigit() or plot_results.table_length(run.eval) == 0:
             continue
         ev = run.eval
-        last = {k: float(plot_results.column(ev, k)[-1]) for k in ev}
-        stable = None
-        if "apex_tilt_deg" in ev and all(math.isfinite(last[k]) for k in ("apex_tilt_deg", "yaw_drift_deg")):
-            stable = evaluate.jumps_stably({**last, "fell": last["fell"] > 0})
+        last = {k: float(v[-1]) for k, v in ev.items()}
+        stable = stable_in_place(last)
         total = int(run.config.get("total_timesteps", 0))
         done = steps_done(run.folder)
         robust = plot_results.robustness_text(run.folder).split(" (")[0]
