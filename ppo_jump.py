@@ -121,10 +121,10 @@ class Args:
     """units of each of the two hidden layers of actor and critic (ML-Agents' default)"""
     init_log_std: float = -0.5
     """initial log standard deviation of the Gaussian policy"""
-    init_action: str = "zero"
-    """the untrained actor's mean action: "zero" (every joint target at mid-range, torque share 0.5) or
-    "standing" (the joint targets of the standing pose, torque share 0.5): exploration then starts from
-    a robot that stands instead of one that falls at once"""
+    init_action: str = "auto"
+    """the untrained actor's mean action: "zero" (every joint target at mid-range, torque share 0.5),
+    "standing" (the joint targets of the standing pose, torque share 0.5: exploration then starts from
+    a robot that stands instead of one that falls at once) or "auto": standing for two legs, zero for one"""
     norm_reward: bool = True
     """scale rewards by a running std of the discounted return (kept in the checkpoint)"""
 
@@ -208,7 +208,15 @@ def torque_limit_at(global_step: int, args: Args) -> tuple[int, float]:
     return 1, args.t_e if args.curriculum else args.t_a
 
 
-INIT_ACTIONS = ("zero", "standing")
+INIT_ACTIONS = ("auto", "zero", "standing")
+
+
+def resolved_init_action(legs: int, init_action: str) -> str:
+    """--init-action auto: the 3-D robot starts from a standing policy (at mid-range it falls within a
+    third of a second and learns to crouch, not to jump); the planar one from zero, as it always has."""
+    if init_action != "auto":
+        return init_action
+    return "standing" if legs == 2 else "zero"
 
 
 def check_args(args: Args) -> dict[str, Any]:
@@ -330,7 +338,7 @@ def resume_settings(args: Args, saved: dict[str, Any]) -> None:
 def full_env_config(legs: int, torque_limit: float, env_kwargs: dict[str, Any]) -> dict[str, Any]:
     """Every RangerJumpEnv argument but legs, torque_limit and render_mode, defaults resolved: what
     config.json keeps, so a checkpoint replays in the env it was trained in even after a default changes."""
-    args = {**resolved_config({}), **env_kwargs, "legs": legs, "torque_limit": torque_limit}
+    args = resolved_config({**env_kwargs, "legs": legs, "torque_limit": torque_limit})
     try:
         check_env_args(args)
     except ValueError as e:
@@ -983,6 +991,7 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
             (run_dir / name).unlink(missing_ok=True)
         for events in run_dir.glob("events.out.tfevents.*"):
             events.unlink()
+    args.init_action = resolved_init_action(args.legs, args.init_action)
     env_kwargs = check_args(args)
     env_config = full_env_config(args.legs, args.t_a, env_kwargs)
     if start_ckpt is not None and "env_config" in start_ckpt["config"]:

@@ -112,7 +112,7 @@ _ARG_RULES = {
     "control_hz": (lambda v: _int(v) and v > 0, "an int > 0 [Hz] that divides physics_hz"),
     "max_episode_seconds": (lambda v: _finite(v) and v > 0, "a finite number > 0 [s]"),
     "k_h": (_finite, "a finite number"),
-    "h_stimulus": (_finite, "a finite number [m]"),
+    "h_stimulus": (lambda v: v is None or _finite(v), "None (the robot's default) or a finite number [m]"),
     "h_penalty": (_finite, "a finite number [m]"),
     "v_max": (lambda v: _finite(v) and v > 0, "a finite number > 0 [m/s]"),
     "k_a": (lambda v: _finite(v) and v >= 0, "a finite number >= 0"),
@@ -150,10 +150,22 @@ def check_env_args(args: dict[str, Any]) -> None:
         raise ValueError("render_mode='human' needs a display and DISPLAY is not set; use 'rgb_array' instead")
 
 
+# Where the two robots need different settings, the argument's default is None and this gives the value.
+# h_stimulus: paid from 0.05 m, the 3-D robot (which, unlike the planar one, can fall sideways) learned
+# to crouch at h near h_penalty, where nothing is paid and it falls least, and never jumped in 4.8M steps.
+# Paid from -0.10 m, the cubic reward grows from that crouch to upright standing and on to the first
+# hops, and it learns to jump.
+ROBOT_DEFAULTS = {1: {"h_stimulus": 0.05}, 2: {"h_stimulus": -0.10}}
+
+
 def resolved_config(args: dict[str, Any]) -> dict[str, Any]:
-    """Every argument of RangerJumpEnv, defaults filled in, as JSON values (tuples become lists)."""
+    """Every argument of RangerJumpEnv, defaults filled in (those of `ROBOT_DEFAULTS` for the robot of
+    `args["legs"]`), as JSON values (tuples become lists)."""
     full = {n: p.default for n, p in inspect.signature(RangerJumpEnv.__init__).parameters.items() if n != "self"}
     full.update(args)
+    for name, value in ROBOT_DEFAULTS[full["legs"] if full["legs"] in ROBOT_DEFAULTS else 1].items():
+        if full[name] is None:
+            full[name] = value
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in full.items()}
 
 
@@ -255,7 +267,8 @@ class RangerJumpEnv(gym.Env):
     | control_hz | 50 | policy rate [Hz]; must divide physics_hz |
     | max_episode_seconds | 10.0 | episode time limit (truncation) [s] |
     | k_h | 100.0 | height reward gain K_h |
-    | h_stimulus | 0.05 | h above which height is rewarded [m] |
+    | h_stimulus | None | h above which height is rewarded [m]; None: 0.05 (one leg), -0.10 (two legs), |
+    |            |      | see `ROBOT_DEFAULTS` for why the 3-D robot is paid from a slight crouch on |
     | h_penalty | -0.20 | h below which squatting is penalised [m] |
     | v_max | 1.0 | horizontal pelvis speed above which r_height is withheld [m/s] |
     | k_a | 0.05 | pelvis angular-velocity penalty gain K_a [1/(rad/s)] |
@@ -295,7 +308,7 @@ class RangerJumpEnv(gym.Env):
         control_hz: int = 50,
         max_episode_seconds: float = 10.0,
         k_h: float = 100.0,
-        h_stimulus: float = 0.05,
+        h_stimulus: float | None = None,
         h_penalty: float = -0.20,
         v_max: float = 1.0,
         k_a: float = 0.05,
@@ -324,7 +337,7 @@ class RangerJumpEnv(gym.Env):
         self.kp = [float(kp[k]) for k in per_joint]
         self.kd = [float(kd[k]) for k in per_joint]
         self.k_h = k_h
-        self.h_stimulus = h_stimulus
+        self.h_stimulus = self.config["h_stimulus"]
         self.h_penalty = h_penalty
         self.v_max = v_max
         self.k_a = k_a

@@ -266,6 +266,22 @@ def test_height_reward_is_cubic():
     env.close()
 
 
+def test_robot_defaults_differ_where_documented():
+    """h_stimulus defaults to each robot's value and is recorded resolved; a given value wins."""
+    from ranger_env import ROBOT_DEFAULTS, resolved_config
+
+    for legs, h in ((1, 0.05), (2, -0.10)):
+        assert ROBOT_DEFAULTS[legs]["h_stimulus"] == h
+        assert resolved_config({"legs": legs})["h_stimulus"] == h
+        env = RangerJumpEnv(legs=legs)
+        assert env.h_stimulus == h and env.config["h_stimulus"] == h
+        assert env._reward_height(0.0, 0.0, 0.0) == pytest.approx(100.0 * max(0.0, -h) ** 3)
+        env.close()
+    env = RangerJumpEnv(legs=2, h_stimulus=0.05)
+    assert env.config["h_stimulus"] == 0.05 and env._reward_height(0.0, 0.0, 0.0) == 0.0
+    env.close()
+
+
 def test_limp_robot_falls_and_is_penalised():
     env = RangerJumpEnv(legs=1, p_fall=7.0)
     env.reset(seed=0)

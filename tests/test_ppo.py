@@ -78,9 +78,15 @@ def test_standing_init_action_holds_the_standing_pose(tmp_path, legs):
         obs, _, terminated, _, _ = env.step(a)
         assert not terminated
     env.close()
-    zero = ppo_jump.load_policy(ppo_jump.train(tiny_args(tmp_path, legs=legs, t_a=50.0, total_timesteps=512,
-                                run_name="zero")) / "checkpoints" / "ckpt_000000000.pt")[0]  # fmt: skip
-    assert np.abs(zero(obs)).max() < 0.1  # the default: every joint at mid-range
+    zero_dir = ppo_jump.train(tiny_args(tmp_path, legs=legs, t_a=50.0, total_timesteps=512, run_name="zero",
+                                        init_action="zero"))  # fmt: skip
+    zero = ppo_jump.load_policy(zero_dir / "checkpoints" / "ckpt_000000000.pt")[0]
+    assert np.abs(zero(obs)).max() < 0.1  # every joint at mid-range
+    # the default, "auto": standing for the 3-D robot, zero for the planar one, recorded as such
+    auto_dir = ppo_jump.train(tiny_args(tmp_path, legs=legs, t_a=50.0, total_timesteps=512, run_name="auto"))
+    assert json.loads((auto_dir / "config.json").read_text())["init_action"] == ("standing" if legs == 2 else "zero")
+    auto = ppo_jump.load_policy(auto_dir / "checkpoints" / "ckpt_000000000.pt")[0]
+    assert np.abs(auto(obs) - (standing if legs == 2 else 0.0)).max() < 0.1
 
 
 class LimitRecordingEnv(ppo_jump.RangerJumpEnv):
@@ -240,7 +246,7 @@ def test_existing_run_is_not_overwritten(tmp_path):
         (["--env-kwargs", '{"legs": 2}'], "unknown argument"),
         (["--eval-seconds", "nan"], "--eval-seconds must be a finite number"),
         (["--seed", "-1"], "--seed must be >= 0"),
-        (["--init-action", "crouch"], "--init-action must be one of zero, standing"),
+        (["--init-action", "crouch"], "--init-action must be one of auto, zero, standing"),
     ],
 )  # fmt: skip
 def test_bad_input_is_one_line_and_exit_2(tmp_path, flags, message):
