@@ -426,10 +426,15 @@ def label_frame(frame: np.ndarray, text: str) -> np.ndarray:
 class JumpClip:
     """The frames of one jump, ready to tile or animate."""
 
-    strip: list[np.ndarray]  # the evenly spaced frames, labelled
-    movie: list[np.ndarray]  # every frame of the window, labelled (empty unless asked for)
+    strip: list[np.ndarray]  # the evenly spaced frames, labelled: one row per view, in the order asked for
+    movie: list[np.ndarray]  # every frame of the window, labelled, the views side by side (empty unless asked for)
     apex: float  # m, highest jump height in the window
     dt: float  # s between movie frames
+    per_row: int = 0  # frames of one view in `strip`
+
+
+# Camera headings of the filmstrip's views [deg]: the side (the planar robot's plane) and the front.
+VIEWS = {"side": 0.0, "front": 90.0}
 
 
 class RenderError(Exception):
@@ -437,12 +442,17 @@ class RenderError(Exception):
 
 
 def record_jump(env: Any, act: Callable[[np.ndarray], np.ndarray], *, seconds: float = 30.0, frames: int = 8,
-                margin_s: float = 0.2, seed: int = 0, movie: bool = False) -> JumpClip:  # fmt: skip
+                margin_s: float = 0.2, seed: int = 0, movie: bool = False,
+                views: Sequence[str] = ("side",)) -> JumpClip:  # fmt: skip
     """Find the highest jump of a jump test, then replay the test to render it.
 
     The first pass records heights only (rendering 30 s of frames would cost time and memory);
-    the second, from the same seed with the deterministic policy, renders just the window.
+    then one replay per view (`VIEWS`), from the same seed with the deterministic policy, renders
+    just the window.
     """
+    unknown = [v for v in views if v not in VIEWS]
+    if unknown or not views:
+        raise ValueError(f"views must be some of {', '.join(VIEWS)}, got {list(views)}")
     dt = float(env.control_dt)
     steps = max(1, round(seconds / dt))
     trace = rollout(env, act, steps, seed)
@@ -451,22 +461,30 @@ def record_jump(env: Any, act: Callable[[np.ndarray], np.ndarray], *, seconds: f
     start, stop, takeoff = jump_window(trace, round(margin_s / dt))
     chosen = pick_frames(start, stop, frames)
     wanted = set(range(start, stop)) if movie else set(chosen.tolist())
-    replay = rollout(env, act, stop, seed, render_at=wanted)
-    if len(replay.heights) < stop or not np.allclose(replay.heights, trace.heights[:stop], atol=1e-6):
-        print("warning: the replay differs from the first run (non-deterministic env?): the frames may not show "
-              "the highest jump", file=sys.stderr)  # fmt: skip
-    missing = wanted - replay.frames.keys()
-    if missing:
-        raise RenderError(f"the replay ended before step {min(missing)}; cannot render the jump")
+    shots = []  # per view: step -> frame
+    for view in views:
+        if hasattr(env, "camera_yaw_deg"):
+            env.camera_yaw_deg = VIEWS[view]
+        replay = rollout(env, act, stop, seed, render_at=wanted)
+        if len(replay.heights) < stop or not np.allclose(replay.heights, trace.heights[:stop], atol=1e-6):
+            print("warning: the replay differs from the first run (non-deterministic env?): the frames may not show "
+                  "the highest jump", file=sys.stderr)  # fmt: skip
+        missing = wanted - replay.frames.keys()
+        if missing:
+            raise RenderError(f"the replay ended before step {min(missing)}; cannot render the jump")
+        shots.append(replay.frames)
 
-    def labelled(k: int) -> np.ndarray:
-        return label_frame(np.asarray(replay.frames[k]), f"t={(k - takeoff) * dt:+.2f} s  h={trace.heights[k]:.2f} m")
+    def labelled(frames: dict[int, np.ndarray], k: int, view: str) -> np.ndarray:
+        text = f"t={(k - takeoff) * dt:+.2f} s  h={trace.heights[k]:.2f} m" + (f"  {view}" if len(views) > 1 else "")
+        return label_frame(np.asarray(frames[k]), text)
 
     return JumpClip(
-        strip=[labelled(k) for k in chosen],
-        movie=[labelled(k) for k in range(start, stop)] if movie else [],
+        strip=[labelled(frames, k, view) for frames, view in zip(shots, views) for k in chosen],
+        movie=[np.hstack([labelled(frames, k, view) for frames, view in zip(shots, views)])
+               for k in range(start, stop)] if movie else [],  # fmt: skip
         apex=float(trace.heights[start:stop].max()),
         dt=dt,
+        per_row=len(chosen),
     )
 
 
@@ -605,7 +623,7 @@ class FilmstripArgs:
     frames: int = 8
     """frames in the strip"""
     columns: int | None = None
-    """frames per row; None: all in one row"""
+    """frames per row; None: each view's frames in one row"""
     seconds: float = 30.0
     """length of the jump test [s]"""
     margin: float = 0.2
@@ -614,6 +632,8 @@ class FilmstripArgs:
     """torque limit of the test [N·m]; None: the run's T_A"""
     seed: int | None = None
     """seed of the environment reset; None: the run's seed, as in its logged jump tests"""
+    views: tuple[str, ...] | None = None
+    """camera views, one row of the strip each: side, front; None: side for one leg, side and front for two"""
 
 
 def run_filmstrip_command(args: FilmstripArgs, make_env=RangerJumpEnv) -> int:
@@ -621,20 +641,26 @@ def run_filmstrip_command(args: FilmstripArgs, make_env=RangerJumpEnv) -> int:
 
     if args.frames < 1 or not (math.isfinite(args.seconds) and args.seconds > 0) or args.margin < 0:
         raise UsageError("--frames must be >= 1, --seconds a finite number > 0 and --margin >= 0")
+    views = args.views
+    if views is not None and (not views or any(v not in VIEWS for v in views)):
+        raise UsageError(f"--views must be some of {', '.join(VIEWS)}, got {' '.join(views) or 'none'}")
     act, config, env_config = _policy(args.checkpoint)
+    if views is None:
+        views = ("side", "front") if int(config["legs"]) == 2 else ("side",)
     torque_limit = args.torque_limit if args.torque_limit is not None else float(config["t_a"])
     env = make_env(legs=int(config["legs"]), torque_limit=torque_limit, render_mode="rgb_array",
                    **{**env_config, "max_episode_seconds": args.seconds})  # fmt: skip
     seed = args.seed if args.seed is not None else int(config.get("seed") or 0)
     try:
         clip = record_jump(env, act, seconds=args.seconds, frames=args.frames, margin_s=args.margin, seed=seed,
-                           movie=args.gif is not None)  # fmt: skip
+                           movie=args.gif is not None, views=views)  # fmt: skip
     except RenderError as e:
         raise UsageError(str(e)) from None
     finally:
         env.close()
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(tile_frames(clip.strip, args.columns)).save(args.out)
+    columns = args.columns if args.columns is not None else (clip.per_row if len(views) > 1 else None)
+    Image.fromarray(tile_frames(clip.strip, columns)).save(args.out)
     print(f"wrote {args.out} ({len(clip.strip)} frames, apex {clip.apex:.3f} m, {torque_limit:g} N·m)")
     if args.gif is not None:
         args.gif.parent.mkdir(parents=True, exist_ok=True)

@@ -371,6 +371,8 @@ class RangerJumpEnv(gym.Env):
         # The jump test sets this: info["airborne_all_step"] is then True only if no body touched the
         # ground at any physics substep of the step (a touch-and-go between two control steps counts).
         self.watch_substep_contacts, self._touched = False, False
+        # "rgb_array" camera heading [deg]: 0 looks at the robot's side (the planar robot's plane), 90 at its front.
+        self.camera_yaw_deg = 0.0
 
     # ------------------------------------------------------------------ setup
     def _connect(self, physics_hz: int, solver_iterations: int) -> None:
@@ -689,7 +691,8 @@ class RangerJumpEnv(gym.Env):
         if self.render_mode != "rgb_array":
             return None
         w, h = self.render_size
-        view = pb.computeViewMatrixFromYawPitchRoll((pelvis[0], 0.0, 0.7), 2.6, 0.0, -5.0, 0.0, 2, **c)
+        target = (pelvis[0], pelvis[1], 0.7)
+        view = pb.computeViewMatrixFromYawPitchRoll(target, 2.6, self.camera_yaw_deg, -5.0, 0.0, 2, **c)
         proj = pb.computeProjectionMatrixFOV(50.0, w / h, 0.05, 20.0, **c)
         img = pb.getCameraImage(w, h, view, proj, renderer=pb.ER_TINY_RENDERER, **c)[2]
         return np.asarray(img, dtype=np.uint8).reshape(h, w, 4)[:, :, :3]

@@ -98,6 +98,28 @@ def test_record_jump_renders_the_highest_jump() -> None:
     assert clip.apex == pytest.approx(two_jumps()[50:65].max())
 
 
+class CameraEnv(FakeEnv):
+    """Frames show which way the camera looked: the channel 1 value is its heading [deg]."""
+
+    camera_yaw_deg = 0.0
+
+    def render(self) -> np.ndarray:
+        frame = super().render()
+        frame[..., 1] = int(self.camera_yaw_deg)
+        return frame
+
+
+def test_record_jump_renders_each_view_in_a_row() -> None:
+    clip = evaluate.record_jump(CameraEnv(two_jumps()), fake_policy, seconds=2.0, frames=3, margin_s=0.1,
+                                movie=True, views=("side", "front"))  # fmt: skip
+    assert clip.per_row == 3 and len(clip.strip) == 6
+    assert [int(f[-1, -1, 1]) for f in clip.strip] == [0, 0, 0, 90, 90, 90]  # side row, then front row
+    assert [int(f[-1, -1, 0]) for f in clip.strip] == [45, 58, 70] * 2  # the same instants in both rows
+    assert clip.movie[0].shape == (H, 2 * W, 3)  # the GIF shows both views side by side
+    with pytest.raises(ValueError, match="views must be some of side, front"):
+        evaluate.record_jump(CameraEnv(two_jumps()), fake_policy, seconds=2.0, views=("top",))
+
+
 def test_filmstrip_command_with_a_fake_env(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     made: list[dict[str, object]] = []
 
@@ -118,6 +140,12 @@ def test_filmstrip_command_with_a_fake_env(tmp_path: Path, monkeypatch: pytest.M
     assert made == [  # the run's own env settings, as long as the test
         {"legs": 1, "torque_limit": 50.0, "render_mode": "rgb_array", "control_hz": 50, "max_episode_seconds": 2.0}
     ]
+    config["legs"] = 2  # two legs: a side row and a front row by default
+    assert evaluate.run_filmstrip_command(args, make_env=make_env) == 0
+    with Image.open(strip) as image:
+        assert image.size == (4 * W + 3 * 4, 2 * H + 4)
+    with pytest.raises(evaluate.UsageError, match="--views must be some of side, front"):
+        evaluate.run_filmstrip_command(evaluate.FilmstripArgs(tmp_path / "ckpt.pt", views=("top",)), make_env)
 
 
 def test_command_line_errors_are_one_line(capsys: pytest.CaptureFixture[str]) -> None:
