@@ -31,7 +31,7 @@ from typing import Annotated, Any
 import numpy as np
 import tyro
 
-from ranger_env import SCRIPTED_JUMPS, RangerJumpEnv, pb  # pb: pybullet, imported without its banner
+from ranger_env import SCRIPTED_JUMPS, TEST_START, RangerJumpEnv, pb  # pb: pybullet, imported without its banner
 
 # ============================================================================ one rollout, one flight
 MIN_FLIGHT_SECONDS = 0.06  # a flight shorter than this (3 control steps) is contact chatter, not a jump
@@ -153,6 +153,11 @@ def find_flights(trace: Trace, min_seconds: float = MIN_FLIGHT_SECONDS) -> list[
 
 
 # ============================================================================ the jump test (Sect. 5)
+def standing_start(env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The training-only start options of `env_kwargs`, set as a jump test wants them (standing)."""
+    return {k: v for k, v in TEST_START.items() if k in env_kwargs}
+
+
 def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, Any], seed: int = 0,
               render_mode: str | None = None, frames: list | None = None,
               make_env=RangerJumpEnv) -> dict[str, float]:  # fmt: skip
@@ -162,7 +167,7 @@ def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, 
     (a list) collects rendered images when given.
     """
     env = make_env(legs=legs, torque_limit=t_a, render_mode=render_mode,
-                   **{**env_kwargs, "max_episode_seconds": seconds})  # fmt: skip
+                   **{**env_kwargs, **standing_start(env_kwargs), "max_episode_seconds": seconds})  # fmt: skip
     trace = rollout(env, act, env.max_steps, seed, render_all=frames is not None)
     env.close()
     if frames is not None:
@@ -649,7 +654,7 @@ def run_filmstrip_command(args: FilmstripArgs, make_env=RangerJumpEnv) -> int:
         views = ("side", "front") if int(config["legs"]) == 2 else ("side",)
     torque_limit = args.torque_limit if args.torque_limit is not None else float(config["t_a"])
     env = make_env(legs=int(config["legs"]), torque_limit=torque_limit, render_mode="rgb_array",
-                   **{**env_config, "max_episode_seconds": args.seconds})  # fmt: skip
+                   **{**env_config, **standing_start(env_config), "max_episode_seconds": args.seconds})  # fmt: skip
     seed = args.seed if args.seed is not None else int(config.get("seed") or 0)
     try:
         clip = record_jump(env, act, seconds=args.seconds, frames=args.frames, margin_s=args.margin, seed=seed,

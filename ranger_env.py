@@ -121,6 +121,7 @@ _ARG_RULES = {
     "h_kmin": (lambda v: _finite(v) and v >= 0, "a finite number >= 0 [m]"),
     "init_pose_deg": (_reals(3, lambda x: True), "3 finite angles (HFE, KFE, APD) [deg]"),
     "reset_noise": (lambda v: _finite(v) and v >= 0, "a finite number >= 0 [rad]"),
+    "reset_drop_height": (lambda v: _finite(v) and 0 <= v <= 1, "a finite number in [0, 1] [m]"),
     "solver_iterations": (lambda v: _int(v) and v > 0, "an int > 0"),
     "max_joint_velocity": (lambda v: _finite(v) and v > 0, "a finite number > 0 [rad/s]"),
     "motor_no_load_speed": (lambda v: v is None or (_finite(v) and v > 0), "None or a finite number > 0 [rad/s]"),
@@ -170,6 +171,9 @@ def resolved_config(args: dict[str, Any]) -> dict[str, Any]:
 
 
 ENV_ARGS = tuple(_ARG_RULES)
+
+# Start options that belong to training only: a jump test (evaluate.py) starts every robot standing.
+TEST_START = {"reset_drop_height": 0.0}
 
 
 class RangerJumpEnv(gym.Env):
@@ -242,7 +246,8 @@ class RangerJumpEnv(gym.Env):
     ## Starting State
     The standing pose `init_pose_deg` (HFE, KFE, APD; HAA 0) with the feet flat on the ground,
     every joint angle perturbed by U(-reset_noise, reset_noise) rad from `self.np_random`,
-    zero velocity. h = 0 in the unperturbed pose.
+    zero velocity. h = 0 in the unperturbed pose. With `reset_drop_height` > 0 the robot then
+    starts U(0, reset_drop_height) m higher, at rest (`TEST_START` undoes this for jump tests).
 
     ## Episode End
     Termination (a fall, eq. (6)): h < h_min, or a knee (KFE joint) lower than h_kmin above the
@@ -278,6 +283,8 @@ class RangerJumpEnv(gym.Env):
     | h_kmin | 0.15 | fall when a knee is lower than this [m] (0.38 m standing) |
     | init_pose_deg | (10, -20, 10) | standing HFE, KFE, APD [deg]: slightly bent knees |
     | reset_noise | 0.02 | joint-angle noise at reset [rad]; the pelvis is then moved so the feet touch the ground |
+    | reset_drop_height | 0.0 | training starts: the feet start U(0, this) m above the ground, at rest, so that |
+    |                   |     | landings are practised before jumps are learned [m]; jump tests always start standing |
     | solver_iterations | 10 | PyBullet solver iterations (its default is 50; with rotor inertia the jumps |
     |                   |    | change by < 1 % between 5 and 100) |
     | max_joint_velocity | 200.0 | PyBullet's joint-speed clamp [rad/s] (its default is 100) |
@@ -317,6 +324,7 @@ class RangerJumpEnv(gym.Env):
         h_kmin: float = 0.15,
         init_pose_deg: tuple[float, float, float] = STANDING_POSE_DEG,
         reset_noise: float = 0.02,
+        reset_drop_height: float = 0.0,
         solver_iterations: int = 10,
         max_joint_velocity: float = 200.0,
         motor_no_load_speed: float | None = 30.0,
@@ -345,6 +353,7 @@ class RangerJumpEnv(gym.Env):
         self.h_min = h_min
         self.h_kmin = h_kmin
         self.reset_noise = reset_noise
+        self.reset_drop_height = float(reset_drop_height)
         self.render_size = tuple(render_size)
         self.motor_no_load_speed = motor_no_load_speed
         self.motor_strength = float(motor_strength)
@@ -480,6 +489,13 @@ class RangerJumpEnv(gym.Env):
             z = pb.getBasePositionAndOrientation(self._robot, **self._c)[0][2]
         self._set_base(z - lowest)
 
+    def _raise_base(self, dz: float) -> None:
+        if self.legs == 1:
+            z = pb.getJointState(self._robot, self._planar[1], **self._c)[0]
+        else:
+            z = pb.getBasePositionAndOrientation(self._robot, **self._c)[0][2]
+        self._set_base(z + dz)
+
     def _place_standing(self) -> None:
         """Put the feet flat on the ground in the standing pose; remember h's zero and the state."""
         self._set_base(1.0)
@@ -502,6 +518,8 @@ class RangerJumpEnv(gym.Env):
         noise = self.np_random.uniform(-self.reset_noise, self.reset_noise, len(self._joints))
         self._set_joints(np.clip(self._init_pose + noise, self.joint_lower, self.joint_upper))
         self._rest_on_ground()
+        if self.reset_drop_height > 0:  # a landing to practise: start in the air, at rest (no draw when 0)
+            self._raise_base(self.np_random.uniform(0.0, self.reset_drop_height))
         pb.performCollisionDetection(**self._c)  # contacts of the new pose, not the last step's
         self._torques = [0.0] * len(self._joints)
         self._steps = 0

@@ -282,6 +282,21 @@ def test_robot_defaults_differ_where_documented():
     env.close()
 
 
+@pytest.mark.parametrize("legs", [1, 2])
+def test_drop_start_puts_the_feet_in_the_air_at_rest(legs):
+    env = RangerJumpEnv(legs=legs, reset_drop_height=0.3)
+    clearances = []
+    for seed in range(8):
+        obs, info = env.reset(seed=seed)
+        clearances.append(info["foot_clearance"])
+        assert np.abs(obs[env.layout["p_dot"]]).max() < 1e-9  # at rest
+        assert obs[0] == pytest.approx(info["foot_clearance"], abs=0.03)  # h rises with the feet
+    assert 0.0 <= min(clearances) and max(clearances) <= 0.3 and np.ptp(clearances) > 0.1
+    again = [env.reset(seed=seed)[1]["foot_clearance"] for seed in range(8)]
+    assert again == clearances  # drawn from the env's seeded generator
+    env.close()
+
+
 def test_limp_robot_falls_and_is_penalised():
     env = RangerJumpEnv(legs=1, p_fall=7.0)
     env.reset(seed=0)
@@ -382,6 +397,8 @@ def test_reset_restores_the_same_start():
         ({"friction": 0.0}, "friction must be"),
         ({"obs_noise": -0.1}, "obs_noise must be"),
         ({"solver_iterations": 2.5}, "solver_iterations must be"),
+        ({"reset_drop_height": 2.0}, r"reset_drop_height must be a finite number in \[0, 1\]"),
+        ({"h_stimulus": "high"}, "h_stimulus must be None"),
     ],
 )
 def test_bad_constructor_arguments(kwargs, match):

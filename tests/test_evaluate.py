@@ -148,6 +148,17 @@ def test_filmstrip_command_with_a_fake_env(tmp_path: Path, monkeypatch: pytest.M
         evaluate.run_filmstrip_command(evaluate.FilmstripArgs(tmp_path / "ckpt.pt", views=("top",)), make_env)
 
 
+def test_jump_tests_start_standing_whatever_the_training_start() -> None:
+    def still(obs: np.ndarray) -> np.ndarray:
+        return env.action_for(env.config["init_pose_deg"], 1.0)
+
+    env = evaluate.RangerJumpEnv(legs=1)
+    standing = evaluate.jump_test(still, 1, 50.0, 0.5, {"reset_drop_height": 0.0})
+    dropped = evaluate.jump_test(still, 1, 50.0, 0.5, {"reset_drop_height": 0.5})
+    assert dropped == standing and standing["max_foot_clearance"] < 0.01
+    env.close()
+
+
 def test_command_line_errors_are_one_line(capsys: pytest.CaptureFixture[str]) -> None:
     assert evaluate.main(["nonsense"]) == 2
     assert capsys.readouterr().err.startswith("error: the first argument must be one of")
