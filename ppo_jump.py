@@ -127,6 +127,10 @@ class Args:
     a robot that stands instead of one that falls at once) or "auto": standing for two legs, zero for one"""
     norm_reward: bool = True
     """scale rewards by a running std of the discounted return (kept in the checkpoint)"""
+    exploration: str = "independent"
+    """the policy's Gaussian noise: "independent" per action value, or (two legs) "mirror": along directions in
+    which both legs do alike (as mirror images) and in which they differ, the latter starting with e^-1 of the
+    former's std; the mean action is the same network either way"""
 
     # --- jump test of a checkpoint from the command line
     jump_test: str | None = None
@@ -211,6 +215,28 @@ def torque_limit_at(global_step: int, args: Args) -> tuple[int, float]:
 INIT_ACTIONS = ("auto", "zero", "standing")
 
 
+EXPLORATIONS = ("independent", "mirror")
+MIRROR_DIFF_LOG_STD = -1.0  # --exploration mirror: the "legs differ" noise starts at e^-1 of the "alike" noise
+
+
+def mirror_basis(act_dim: int) -> np.ndarray:
+    """Orthonormal directions of the two-legged action (columns): first how both legs act alike, as
+    mirror images (4 joint targets, 4 torque shares), then how they differ (the same 8). HAA targets
+    mirror with a sign (left (-20, 0) and right (0, 20) degrees map -1..1 onto mirror-image angles
+    when negated); every other target and share maps onto itself."""
+    per_leg = act_dim // 4  # joints per leg: targets of both legs, then shares of both legs
+    basis = np.zeros((act_dim, act_dim))
+    col = 0
+    for alike in (1.0, -1.0):
+        for block in (0, 2 * per_leg):  # joint targets, torque shares
+            for j in range(per_leg):
+                mirror = -1.0 if (block == 0 and j == 0) else 1.0
+                basis[block + j, col] = 1.0 / math.sqrt(2.0)
+                basis[block + per_leg + j, col] = alike * mirror / math.sqrt(2.0)
+                col += 1
+    return basis
+
+
 def resolved_init_action(legs: int, init_action: str) -> str:
     """--init-action auto: the 3-D robot starts from a standing policy (at mid-range it falls within a
     third of a second and learns to crouch, not to jump); the planar one from zero, as it always has."""
@@ -254,6 +280,10 @@ def check_args(args: Args) -> dict[str, Any]:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
     if args.init_action not in INIT_ACTIONS:
         raise UsageError(f"--init-action must be one of {', '.join(INIT_ACTIONS)}, got {args.init_action!r}")
+    if args.exploration not in EXPLORATIONS:
+        raise UsageError(f"--exploration must be one of {', '.join(EXPLORATIONS)}, got {args.exploration!r}")
+    if args.exploration == "mirror" and args.legs != 2:
+        raise UsageError("--exploration mirror needs two legs (--legs 2): the one-legged robot has no mirror image")
     if (args.num_envs * args.num_steps) % args.num_minibatches:
         raise UsageError(
             f"--num-minibatches ({args.num_minibatches}) must divide num_envs x num_steps "
@@ -307,7 +337,8 @@ RUN_ONLY_FLAGS = (
 # keeps them under "ppo" too, so that tools compare runs without a hand-kept list of flags.
 PPO_SETTINGS = ("num_envs", "num_steps", "learning_rate", "anneal_lr", "gamma", "gae_lambda", "num_minibatches",
                 "update_epochs", "norm_adv", "clip_coef", "clip_vloss", "ent_coef", "vf_coef", "max_grad_norm",
-                "target_kl", "hidden", "init_log_std", "init_action", "norm_reward", "eval_seconds")  # fmt: skip
+                "target_kl", "hidden", "init_log_std", "init_action", "norm_reward", "exploration",
+                "eval_seconds")  # fmt: skip
 
 
 def resume_settings(args: Args, saved: dict[str, Any]) -> None:
@@ -678,9 +709,13 @@ class Agent(nn.Module):
     """Gaussian actor and value critic, two tanh layers each; the observation normaliser is part
     of the model, so a checkpoint evaluates exactly as it was trained."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: int = 128, init_log_std: float = 0.0) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, hidden: int = 128, init_log_std: float = 0.0,
+                 noise_basis: np.ndarray | None = None) -> None:  # fmt: skip
         super().__init__()
         self.obs_rms = RunningMeanStd((obs_dim,))
+        # --exploration mirror: the noise is Gaussian along these orthonormal columns (None: along the action's
+        # own axes); not in the state dict, the config says which
+        self.noise_basis = None if noise_basis is None else torch.as_tensor(noise_basis, dtype=torch.float32)
 
         def mlp(out: int, std: float) -> nn.Sequential:
             return nn.Sequential(
@@ -691,7 +726,10 @@ class Agent(nn.Module):
 
         self.critic = mlp(1, 1.0)
         self.actor_mean = mlp(act_dim, 0.01)
-        self.actor_logstd = nn.Parameter(torch.full((1, act_dim), float(init_log_std)))
+        log_std = torch.full((1, act_dim), float(init_log_std))
+        if noise_basis is not None:
+            log_std[0, act_dim // 2 :] += MIRROR_DIFF_LOG_STD
+        self.actor_logstd = nn.Parameter(log_std)
 
     def normalize(self, obs: torch.Tensor) -> torch.Tensor:
         z = (obs.double() - self.obs_rms.mean) / torch.sqrt(self.obs_rms.var + 1e-8)
@@ -727,9 +765,12 @@ class Agent(nn.Module):
         mean = self.actor_mean(x)
         log_std = self.actor_logstd.expand_as(mean)
         std = log_std.exp()
+        basis = self.noise_basis
         if action is None:
-            action = mean + std * torch.randn_like(mean)
-        logprob = (-0.5 * ((action - mean) / std) ** 2 - log_std - LOG_SQRT_2PI).sum(1)
+            noise = std * torch.randn_like(mean)
+            action = mean + (noise if basis is None else noise @ basis.T)
+        z = action - mean if basis is None else (action - mean) @ basis  # the noise in its own coordinates
+        logprob = (-0.5 * (z / std) ** 2 - log_std - LOG_SQRT_2PI).sum(1)  # an orthonormal basis: no Jacobian
         entropy = (0.5 + LOG_SQRT_2PI + log_std).sum(1)
         return action, logprob, entropy, self.critic(x)
 
@@ -760,7 +801,8 @@ def load_checkpoint(path: str | Path) -> dict[str, Any]:
 def agent_from_checkpoint(ckpt: dict[str, Any]) -> Agent:
     cfg = ckpt["config"]
     obs_dim, act_dim = ckpt["agent"]["obs_rms.mean"].shape[0], ckpt["agent"]["actor_logstd"].shape[1]
-    agent = Agent(obs_dim, act_dim, cfg["hidden"])
+    basis = mirror_basis(act_dim) if cfg.get("exploration") == "mirror" else None
+    agent = Agent(obs_dim, act_dim, cfg["hidden"], noise_basis=basis)
     agent.load_state_dict(ckpt["agent"])
     agent.eval()
     return agent
@@ -1038,7 +1080,8 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
     envs = VecEnv(args.num_envs, args.env_groups, args.num_workers, args.legs, limit, env_config, env_seed, make_env)
     obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
 
-    agent = Agent(obs_dim, act_dim, args.hidden, args.init_log_std)
+    basis = mirror_basis(act_dim) if args.exploration == "mirror" else None
+    agent = Agent(obs_dim, act_dim, args.hidden, args.init_log_std, basis)
     if standing is not None:  # the last layer's weights are ~0.01: its bias is the mean action
         with torch.no_grad():
             agent.actor_mean[-1].bias.copy_(torch.as_tensor(standing))
@@ -1132,7 +1175,8 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
         raw_obs_np[t, rows] = b.obs[rows]
         t1 = clock()
         obs_np[t, rows], mean_action = actor(raw_obs_np[t, rows])
-        actions_np[t, rows] = mean_action + action_std * noise[t, rows]
+        scaled = action_std * noise[t, rows]
+        actions_np[t, rows] = mean_action + (scaled if basis_t is None else scaled @ basis_t)
         t2 = clock()
         b.actions[rows] = actions_np[t, rows]
         if group_limit[g] != step_limit[t]:  # the curriculum switch, from exactly this step on
@@ -1152,6 +1196,7 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
             rollout_start = time.time()
             actor = agent.rollout_actor()  # the policy of this rollout: a = mean + std * noise
             action_std = agent.actor_logstd.detach().exp().numpy()[0]
+            basis_t = None if basis is None else basis.T.astype(np.float32)
             noise = torch.randn((n, E, act_dim)).numpy()
             # the stage and torque limit of each step: the curriculum switches when global_step reaches
             # curriculum_steps, for every env at the same step

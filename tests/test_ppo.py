@@ -147,6 +147,42 @@ def test_the_rollout_actor_is_the_torch_actor():
     np.testing.assert_allclose(mean, mean_torch.numpy(), rtol=0, atol=1e-6)
 
 
+def test_mirror_exploration_is_a_correlated_gaussian(tmp_path):
+    basis = ppo_jump.mirror_basis(16)
+    np.testing.assert_allclose(basis.T @ basis, np.eye(16), atol=1e-12)  # orthonormal
+    env = ppo_jump.RangerJumpEnv(legs=2, torque_limit=50.0)
+    # "alike": a left-leg change comes with its mirror image on the right (HAA: the opposite angle)
+    for col in range(8):
+        a = np.clip(0.3 * basis[:, col] * np.sqrt(2), -1, 1)
+        q = np.array(env._map_action(a)[0])
+        q0 = np.array(env._map_action(np.zeros(16))[0])
+        np.testing.assert_allclose((q - q0)[[0, 4]] @ [1, 1], 0.0, atol=1e-9)  # HAA moves opposite
+        np.testing.assert_allclose((q - q0)[1:4], (q - q0)[5:8], atol=1e-9)  # HFE, KFE, APD alike
+    env.close()
+    agent = ppo_jump.Agent(136, 16, 32, -0.5, basis)
+    assert agent.actor_logstd[0, :8].tolist() == [-0.5] * 8 and agent.actor_logstd[0, 8:].tolist() == [-1.5] * 8
+    x = torch.randn(6, 136)
+    torch.manual_seed(0)
+    with torch.no_grad():
+        action, logprob, entropy, _ = agent.get_action_and_value(x)
+        again = agent.get_action_and_value(x, action)[1]
+        mean = agent.actor_mean(x)
+    np.testing.assert_allclose(again, logprob, rtol=1e-5)
+    std = agent.actor_logstd.detach().exp()[0].double()
+    b = torch.as_tensor(basis)
+    cov = b @ torch.diag(std**2) @ b.T
+    dist = torch.distributions.MultivariateNormal(mean.double(), covariance_matrix=cov)
+    np.testing.assert_allclose(dist.log_prob(action.double()), logprob.double(), rtol=1e-5)
+    np.testing.assert_allclose(dist.entropy(), entropy.double(), rtol=1e-5)
+    run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, t_a=50.0, total_timesteps=1024, save_every=512,
+                                       exploration="mirror"))  # fmt: skip
+    ckpt = ppo_jump.load_checkpoint(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
+    assert ckpt["config"]["exploration"] == "mirror"
+    assert ppo_jump.agent_from_checkpoint(ckpt).noise_basis is not None
+    first = rows(run_dir / "train.csv")[0]
+    assert float(first["entropy"]) == pytest.approx(16 * (0.5 + ppo_jump.LOG_SQRT_2PI) + 8 * -0.5 + 8 * -1.5, abs=0.2)
+
+
 # ---------------------------------------------------------------- reproducibility
 def test_same_seed_same_train_csv_whoever_steps_the_envs(tmp_path):
     def content(run_dir):
@@ -247,6 +283,8 @@ def test_existing_run_is_not_overwritten(tmp_path):
         (["--eval-seconds", "nan"], "--eval-seconds must be a finite number"),
         (["--seed", "-1"], "--seed must be >= 0"),
         (["--init-action", "crouch"], "--init-action must be one of auto, zero, standing"),
+        (["--exploration", "mirror"], "--exploration mirror needs two legs"),
+        (["--legs", "2", "--exploration", "wild"], "--exploration must be one of independent, mirror"),
     ],
 )  # fmt: skip
 def test_bad_input_is_one_line_and_exit_2(tmp_path, flags, message):
