@@ -15,7 +15,7 @@ Output, PNG and PDF each:
 - `fig6a_one_leg_torque_limits`: max jump height vs steps, one leg, one line per torque limit.
 - `fig6b_one_leg_curriculum`: one leg, curriculum runs vs plain training at the same T_A.
 - `fig6c_two_leg_curriculum`: the same for two legs.
-- `train_<run_name>`: training curves of one run (return, jump height, reward terms, T_max).
+- `train_<run folder>`: training curves of one run (return, jump height, reward terms, T_max).
 
 Seeds: runs sharing (legs, T_E, T_A, stage-1 steps) form one experiment, drawn as the mean over
 seeds with a shaded band (min-max by default, `--band std` for mean +- 1 sample std). Seeds whose
@@ -215,7 +215,7 @@ def load_run(folder: Path) -> Run:
         t_e=t_e,
         curriculum_steps=steps,
         seed=seed if isinstance(seed, int) else None,
-        name=str(config.get("run_name") or folder.name),
+        name=folder.name,  # a moved run keeps its old run_name in config.json; the folder is what a reader sees
         commit=str(config.get("git_commit") or "unknown"),
         train=read_csv_table(folder / TRAIN_FILE),
         eval=read_csv_table(folder / EVAL_FILE),
@@ -426,6 +426,15 @@ def draw_experiment(
     ax.plot(x, agg.mean, marker="o", markersize=4, color=color, label=labelled_n(experiment.label, agg.n))
     if agg.n > 1:
         ax.fill_between(x, agg.low, agg.high, color=color, alpha=0.2, linewidth=0)
+    for run in runs:  # a height is not a jump that lands: mark each test that ended in a fall
+        if run.eval and "fell" in run.eval:
+            fell = column(run.eval, "fell") > 0
+            steps, heights = column(run.eval, "global_step")[fell], column(run.eval, "max_jump_height")[fell]
+            first = not getattr(ax, "_fall_legend", False)
+            if len(steps):
+                ax.plot(steps / 1e6, heights, "x", color=color, markersize=7, markeredgewidth=1.5,
+                        label="a seed's jump test fell" if first else "_nolegend_")  # fmt: skip
+                ax._fall_legend = True
     return True
 
 
@@ -581,7 +590,7 @@ def plot_training(run: Run, out_dir: Path, stem: str, smooth: int) -> list[Path]
 
 
 def training_stems(runs: Sequence[Run], root: Path) -> list[str]:
-    """`train_<run_name>` in file-name-safe characters; where run names repeat, the run's
+    """`train_<run folder>` in file-name-safe characters; where run names repeat, the run's
     folder below `root` stands in for its name."""
 
     def safe(text: str) -> str:
@@ -600,7 +609,7 @@ class PlotArgs:
 
     FOLDER is a run folder or a folder with run folders one or two levels down. Writes
     fig6a_one_leg_torque_limits, fig6b_one_leg_curriculum, fig6c_two_leg_curriculum and
-    train_<run_name>, as PNG and PDF. For a Markdown table of the runs, see
+    train_<run folder>, as PNG and PDF. For a Markdown table of the runs, see
     `python plot_results.py table --help`; for a filmstrip of one jump from a checkpoint,
     `python evaluate.py filmstrip --help`.
     """
