@@ -430,8 +430,8 @@ def draw_experiment(
         if run.eval and "fell" in run.eval:
             fell = column(run.eval, "fell") > 0
             steps, heights = column(run.eval, "global_step")[fell], column(run.eval, "max_jump_height")[fell]
-            first = not getattr(ax, "_fall_legend", False)
-            if len(steps):
+            if len(steps):  # one legend entry per axes
+                first = not getattr(ax, "_fall_legend", False)
                 ax.plot(steps / 1e6, heights, "x", color=color, markersize=7, markeredgewidth=1.5,
                         label="a seed's jump test fell" if first else "_nolegend_")  # fmt: skip
                 ax._fall_legend = True

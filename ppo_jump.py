@@ -1081,6 +1081,7 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
     obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
 
     basis = mirror_basis(act_dim) if args.exploration == "mirror" else None
+    basis_t = None if basis is None else basis.T.astype(np.float32)  # the rollout's noise, row-wise
     agent = Agent(obs_dim, act_dim, args.hidden, args.init_log_std, basis)
     if standing is not None:  # the last layer's weights are ~0.01: its bias is the mean action
         with torch.no_grad():
@@ -1175,8 +1176,7 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
         raw_obs_np[t, rows] = b.obs[rows]
         t1 = clock()
         obs_np[t, rows], mean_action = actor(raw_obs_np[t, rows])
-        scaled = action_std * noise[t, rows]
-        actions_np[t, rows] = mean_action + (scaled if basis_t is None else scaled @ basis_t)
+        actions_np[t, rows] = mean_action + noise[t, rows]
         t2 = clock()
         b.actions[rows] = actions_np[t, rows]
         if group_limit[g] != step_limit[t]:  # the curriculum switch, from exactly this step on
@@ -1194,10 +1194,10 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
             if args.anneal_lr:
                 optimizer.param_groups[0]["lr"] = (1.0 - (iteration - 1) / args.num_iterations) * args.learning_rate
             rollout_start = time.time()
-            actor = agent.rollout_actor()  # the policy of this rollout: a = mean + std * noise
-            action_std = agent.actor_logstd.detach().exp().numpy()[0]
-            basis_t = None if basis is None else basis.T.astype(np.float32)
-            noise = torch.randn((n, E, act_dim)).numpy()
+            actor = agent.rollout_actor()  # the policy of this rollout: a = mean + noise
+            noise = agent.actor_logstd.detach().exp().numpy()[0] * torch.randn((n, E, act_dim)).numpy()
+            if basis_t is not None:  # --exploration mirror: along the basis, for the whole rollout at once
+                noise = noise @ basis_t
             # the stage and torque limit of each step: the curriculum switches when global_step reaches
             # curriculum_steps, for every env at the same step
             stage_at = [torque_limit_at(global_step + t * E, args) for t in range(n)]

@@ -164,7 +164,7 @@ def resolved_config(args: dict[str, Any]) -> dict[str, Any]:
     `args["legs"]`), as JSON values (tuples become lists)."""
     full = {n: p.default for n, p in inspect.signature(RangerJumpEnv.__init__).parameters.items() if n != "self"}
     full.update(args)
-    for name, value in ROBOT_DEFAULTS[full["legs"] if full["legs"] in ROBOT_DEFAULTS else 1].items():
+    for name, value in ROBOT_DEFAULTS.get(full["legs"], ROBOT_DEFAULTS[1]).items():
         if full[name] is None:
             full[name] = value
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in full.items()}
@@ -483,18 +483,13 @@ class RangerJumpEnv(gym.Env):
     def _rest_on_ground(self) -> None:
         """Move the pelvis up or down so that the lowest foot corner touches the ground (z = 0)."""
         lowest = self._foot_clearance(self._link_states(self._robot, self._feet, computeForwardKinematics=1))
-        if self.legs == 1:
-            z = pb.getJointState(self._robot, self._planar[1], **self._c)[0]
-        else:
-            z = pb.getBasePositionAndOrientation(self._robot, **self._c)[0][2]
-        self._set_base(z - lowest)
+        self._set_base(self._base_z() - lowest)
 
-    def _raise_base(self, dz: float) -> None:
+    def _base_z(self) -> float:
+        """Height of the pelvis frame (the planar robot's z slider) [m]."""
         if self.legs == 1:
-            z = pb.getJointState(self._robot, self._planar[1], **self._c)[0]
-        else:
-            z = pb.getBasePositionAndOrientation(self._robot, **self._c)[0][2]
-        self._set_base(z + dz)
+            return pb.getJointState(self._robot, self._planar[1], **self._c)[0]
+        return pb.getBasePositionAndOrientation(self._robot, **self._c)[0][2]
 
     def _place_standing(self) -> None:
         """Put the feet flat on the ground in the standing pose; remember h's zero and the state."""
@@ -519,7 +514,7 @@ class RangerJumpEnv(gym.Env):
         self._set_joints(np.clip(self._init_pose + noise, self.joint_lower, self.joint_upper))
         self._rest_on_ground()
         if self.reset_drop_height > 0:  # a landing to practise: start in the air, at rest (no draw when 0)
-            self._raise_base(self.np_random.uniform(0.0, self.reset_drop_height))
+            self._set_base(self._base_z() + self.np_random.uniform(0.0, self.reset_drop_height))
         pb.performCollisionDetection(**self._c)  # contacts of the new pose, not the last step's
         self._torques = [0.0] * len(self._joints)
         self._steps = 0
