@@ -38,7 +38,7 @@ import torch.nn as nn
 import tyro
 
 from evaluate import describe_jump_test, jump_test
-from ranger_env import ENV_ARGS, REWARD_TERMS, RangerJumpEnv, check_env_args, resolved_config
+from ranger_env import ENV_ARGS, REWARD_ARGS, REWARD_TERMS, RangerJumpEnv, check_env_args, resolved_config
 
 
 @dataclass
@@ -51,13 +51,20 @@ class Args:
     t_e: float | None = None
     """T_E, the enlarged torque limit of curriculum stage 1 [N·m]; unset or equal to --t-a: plain training"""
     curriculum_steps: int = 10_000_000
-    """steps of stage 1 (at T_E) before every env switches to T_A (ignored in plain training)"""
+    """steps of stage 1 (at T_E) before every env switches to T_A, and --switch-env-kwargs change the reward
+    (in plain training only the latter)"""
     total_timesteps: int = 30_000_000
     """total environment steps, both stages together"""
     seed: int = 1
     """seed of torch, numpy and the environments"""
     env_kwargs: str = "{}"
     """JSON object of extra RangerJumpEnv keyword arguments (reward constants, gains, rates), e.g. '{"k_h": 50}'"""
+    switch_env_kwargs: str = "auto"
+    """JSON object of reward constants (k_h, h_stimulus, h_penalty, v_max, yaw_max, spot_radius, k_a, p_fall)
+    that change at --curriculum-steps, in plain training too (so that a run without the curriculum is paid as
+    one with it);
+    "auto": the robot's own (two legs: {"v_max": 0.15, "yaw_max": 20, "spot_radius": 0.5}, see SWITCH_DEFAULTS;
+    one leg: none)"""
 
     # --- run folder, logs, checkpoints
     results_dir: str = "runs"
@@ -70,6 +77,10 @@ class Args:
     """length of the jump test at T_A [s]"""
     resume: bool = False
     """continue the run in the run folder from its last checkpoint"""
+    init_from: str | None = None
+    """start this new run from a checkpoint's policy, value network and reward scale (fine-tuning, e.g. onto
+    other motors or another reward); its steps, learning-rate schedule and optimizer start afresh. The
+    checkpoint must be of the same robot, network size and --exploration"""
     tensorboard: bool = True
     """also write TensorBoard events into the run folder"""
 
@@ -127,10 +138,11 @@ class Args:
     a robot that stands instead of one that falls at once) or "auto": standing for two legs, zero for one"""
     norm_reward: bool = True
     """scale rewards by a running std of the discounted return (kept in the checkpoint)"""
-    exploration: str = "independent"
+    exploration: str = "auto"
     """the policy's Gaussian noise: "independent" per action value, or (two legs) "mirror": along directions in
     which both legs do alike (as mirror images) and in which they differ, the latter starting with e^-1 of the
-    former's std; the mean action is the same network either way"""
+    former's std; the mean action is the same network either way. "auto": mirror for two legs, independent
+    for one"""
 
     # --- jump test of a checkpoint from the command line
     jump_test: str | None = None
@@ -214,8 +226,27 @@ def torque_limit_at(global_step: int, args: Args) -> tuple[int, float]:
 
 INIT_ACTIONS = ("auto", "zero", "standing")
 
+# --switch-env-kwargs auto: the reward each robot gets from --curriculum-steps on. Two legs: once it has
+# learned to jump, the 3-D robot is paid only for jumps in place and facing ahead (a horizontal speed
+# under 0.15 m/s, within 20 degrees of d, within 0.5 m of its start): without these gates its jumps
+# drifted 2-10 m and turned by about 50 degrees in 30 s. From the start, a speed gate alone made it timid
+# (it learned to stand still before it jumped), so they come in with the switch.
+SWITCH_DEFAULTS: dict[int, dict[str, Any]] = {1: {}, 2: {"v_max": 0.15, "yaw_max": 20.0, "spot_radius": 0.5}}
 
-EXPLORATIONS = ("independent", "mirror")
+
+def resolved_exploration(legs: int, exploration: str) -> str:
+    """--exploration auto: mirror-image noise for the 3-D robot (independent noise knocks it sideways, and its
+    jump tests never landed), independent for the planar one, as it always has."""
+    if exploration != "auto":
+        return exploration
+    return "mirror" if legs == 2 else "independent"
+
+
+def resolved_switch_env_kwargs(legs: int, text: str) -> str:
+    return json.dumps(SWITCH_DEFAULTS.get(legs, {})) if text == "auto" else text
+
+
+EXPLORATIONS = ("auto", "independent", "mirror")
 MIRROR_DIFF_LOG_STD = -1.0  # --exploration mirror: the "legs differ" noise starts at e^-1 of the "alike" noise
 
 
@@ -255,6 +286,8 @@ def check_args(args: Args) -> dict[str, Any]:
         raise UsageError(f"--t-e must be >= --t-a ({args.t_a} N·m): the curriculum starts stronger, got {args.t_e}")
     if args.total_timesteps <= 0:
         raise UsageError(f"--total-timesteps must be > 0, got {args.total_timesteps}")
+    if args.curriculum_steps <= 0:
+        raise UsageError(f"--curriculum-steps must be > 0, got {args.curriculum_steps}")
     if args.curriculum and not 0 < args.curriculum_steps < args.total_timesteps:
         raise UsageError(
             f"--curriculum-steps must lie between 0 and --total-timesteps ({args.total_timesteps}), "
@@ -284,15 +317,37 @@ def check_args(args: Args) -> dict[str, Any]:
         raise UsageError(f"--exploration must be one of {', '.join(EXPLORATIONS)}, got {args.exploration!r}")
     if args.exploration == "mirror" and args.legs != 2:
         raise UsageError("--exploration mirror needs two legs (--legs 2): the one-legged robot has no mirror image")
+    if args.init_from is not None and not Path(args.init_from).is_file():
+        raise UsageError(f"--init-from: checkpoint {args.init_from} does not exist")
     if (args.num_envs * args.num_steps) % args.num_minibatches:
         raise UsageError(
             f"--num-minibatches ({args.num_minibatches}) must divide num_envs x num_steps "
             f"({args.num_envs * args.num_steps})"
         )
-    return parse_env_kwargs(args.env_kwargs)
+    env_kwargs = parse_env_kwargs(args.env_kwargs)
+    if args.switch_env_kwargs != "auto":
+        switch = parse_switch_env_kwargs(args.switch_env_kwargs)
+        try:
+            check_env_args({**resolved_config({**env_kwargs, "legs": args.legs}), **switch})
+        except ValueError as e:
+            raise UsageError(f"--switch-env-kwargs: {e}") from None
+    return env_kwargs
 
 
 NOT_ENV_KWARGS = ("legs", "torque_limit", "render_mode")  # set by the trainer and the jump test themselves
+
+
+def parse_switch_env_kwargs(text: str) -> dict[str, Any]:
+    try:
+        kwargs = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise UsageError(f"--switch-env-kwargs must be a JSON object or auto, e.g. '{{\"v_max\": 0.3}}': {e}") from None
+    if not isinstance(kwargs, dict):
+        raise UsageError(f"--switch-env-kwargs must be a JSON object, got {text!r}")
+    unknown = sorted(set(kwargs) - set(REWARD_ARGS))
+    if unknown:
+        raise UsageError(f"--switch-env-kwargs: {unknown} cannot change mid-run; allowed: {list(REWARD_ARGS)}")
+    return kwargs
 
 
 def parse_env_kwargs(text: str) -> dict[str, Any]:
@@ -307,6 +362,9 @@ def parse_env_kwargs(text: str) -> dict[str, Any]:
     if unknown:
         raise UsageError(f"--env-kwargs: unknown argument(s) {unknown}; allowed: {sorted(allowed)}")
     return kwargs
+
+
+JSON_FLAGS = {"env_kwargs": parse_env_kwargs, "switch_env_kwargs": parse_switch_env_kwargs}  # text flag -> parser
 
 
 # Flags that say where and how fast a run goes, not what it learns: a resumed run takes these from
@@ -338,18 +396,22 @@ RUN_ONLY_FLAGS = (
 PPO_SETTINGS = ("num_envs", "num_steps", "learning_rate", "anneal_lr", "gamma", "gae_lambda", "num_minibatches",
                 "update_epochs", "norm_adv", "clip_coef", "clip_vloss", "ent_coef", "vf_coef", "max_grad_norm",
                 "target_kl", "hidden", "init_log_std", "init_action", "norm_reward", "exploration",
-                "eval_seconds")  # fmt: skip
+                "eval_seconds")
+# What a run saved before a setting existed ran with: a resumed old run keeps it (not today's default).
+SETTINGS_BEFORE_THEY_EXISTED = {"exploration": "independent", "switch_env_kwargs": "{}", "init_from": None}  # fmt: skip
 
 
 def resume_settings(args: Args, saved: dict[str, Any]) -> None:
     """Set every training setting of `args` to the saved run's; refuse a flag given with another value."""
     defaults = Args()
     for f in fields(Args):
-        if f.name in RUN_ONLY_FLAGS or f.name not in saved:
+        if f.name in RUN_ONLY_FLAGS or (f.name not in saved and f.name not in SETTINGS_BEFORE_THEY_EXISTED):
             continue
-        given, old = getattr(args, f.name), saved[f.name]
-        if f.name == "env_kwargs":  # saved parsed, given as JSON text
-            given, old = parse_env_kwargs(given), old if isinstance(old, dict) else parse_env_kwargs(old)
+        given, old = getattr(args, f.name), saved.get(f.name, SETTINGS_BEFORE_THEY_EXISTED.get(f.name))
+        if f.name in JSON_FLAGS:  # saved parsed, given as JSON text
+            parse = JSON_FLAGS[f.name]
+            old = old if isinstance(old, dict) else parse(old)
+            given = old if given == "auto" else parse(given)
             default = {}
         else:
             default = getattr(defaults, f.name)
@@ -363,7 +425,7 @@ def resume_settings(args: Args, saved: dict[str, Any]) -> None:
             flag = "--" + f.name.replace("_", "-")
             raise UsageError(f"--resume: {flag} is {given} but the run was made with {old}; a run continues with "
                              "its own settings (leave the flag out, or start a new run with --run-name)")  # fmt: skip
-        setattr(args, f.name, json.dumps(old) if f.name == "env_kwargs" else old)
+        setattr(args, f.name, json.dumps(old) if f.name in JSON_FLAGS else old)
 
 
 def full_env_config(legs: int, torque_limit: float, env_kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -489,6 +551,10 @@ class EnvGroup:
         for env in self.envs:
             env.set_torque_limit(t)
 
+    def set_reward_args(self, changes: dict[str, Any]) -> None:
+        for env in self.envs:
+            env.set_reward_args(**changes)
+
     def torque_limits(self) -> list[float]:
         return [env.torque_limit for env in self.envs]
 
@@ -531,6 +597,10 @@ def _worker(conn, make_env, legs: int, torque_limit: float, env_kwargs: dict[str
                 limit, groups = data
                 for g in groups:
                     mine[g].set_torque_limit(limit)
+            elif cmd == "set_reward_args":  # no answer either
+                changes, groups = data
+                for g in groups:
+                    mine[g].set_reward_args(changes)
             else:
                 conn.send({g: getattr(group, cmd)() for g, group in mine.items()})
     except (EOFError, KeyboardInterrupt):
@@ -642,6 +712,16 @@ class VecEnv:
         for g in groups:
             if g in self.local:
                 self.local[g].set_torque_limit(t)
+
+    def set_reward_args(self, changes: dict[str, Any], groups: list[int]) -> None:
+        """From its next step on, every env of the groups has these reward constants (queued like a limit)."""
+        for conn in self.conns:
+            mine = [g for g in groups if self.owner[g] is conn]
+            if mine:
+                conn.send(("set_reward_args", (changes, mine)))
+        for g in groups:
+            if g in self.local:
+                self.local[g].set_reward_args(changes)
 
     def torque_limits(self) -> list[float]:
         """Every env's limit, in env order; call it with no step in flight."""
@@ -821,6 +901,29 @@ def load_policy(path: str | Path):
     return policy_of(agent), cfg
 
 
+def init_checkpoint(args: Args) -> dict[str, Any]:
+    """--init-from: the checkpoint, once it is known to fit this run (before any env is made)."""
+    ckpt = load_checkpoint(args.init_from)
+    cfg = ckpt["config"]
+    for name in ("legs", "hidden", "exploration"):
+        theirs = cfg.get(name, "independent" if name == "exploration" else None)
+        if theirs != getattr(args, name):
+            flag = "--" + name.replace("_", "-")
+            raise UsageError(f"--init-from: the checkpoint was trained with {flag} {theirs}, this run has "
+                             f"{getattr(args, name)}; give the same {flag}")  # fmt: skip
+    return ckpt
+
+
+def init_from_checkpoint(agent: Agent, ret_rms: RunningMeanStd, ckpt: dict[str, Any]) -> None:
+    """--init-from: the new run's networks and reward scale are the checkpoint's (nothing else is)."""
+    try:
+        agent.load_state_dict(ckpt["agent"])
+    except RuntimeError as e:
+        first = str(e).splitlines()[0]
+        raise UsageError(f"--init-from: the checkpoint's networks do not fit this run: {first}") from None
+    ret_rms.load_state_dict(ckpt["ret_rms"])
+
+
 def policy_of(agent: Agent):
     """The deterministic policy of the jump test: the mean action of the normalised observation."""
 
@@ -911,6 +1014,7 @@ def run_config(args: Args, env_kwargs: dict[str, Any], env_config: dict[str, Any
     cfg["ppo"] = {name: cfg[name] for name in PPO_SETTINGS}  # what PPO learns with, under a key of its own
     cfg.update(
         run_name=args.run_name, env_kwargs=env_kwargs, env_config=env_config, curriculum=args.curriculum,
+        switch_env_kwargs=parse_switch_env_kwargs(args.switch_env_kwargs),
         command="python " + shlex.join(sys.argv), git_commit=git_commit(),
         versions={"python": platform.python_version(), "torch": str(torch.__version__), "numpy": np.__version__,
                   "gymnasium": gym.__version__, "pybullet": pybullet.getAPIVersion()},
@@ -1034,7 +1138,11 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
         for events in run_dir.glob("events.out.tfevents.*"):
             events.unlink()
     args.init_action = resolved_init_action(args.legs, args.init_action)
+    args.exploration = resolved_exploration(args.legs, args.exploration)
+    args.switch_env_kwargs = resolved_switch_env_kwargs(args.legs, args.switch_env_kwargs)
     env_kwargs = check_args(args)
+    switch = parse_switch_env_kwargs(args.switch_env_kwargs)
+    init_ckpt = init_checkpoint(args) if start_ckpt is None and args.init_from is not None else None
     env_config = full_env_config(args.legs, args.t_a, env_kwargs)
     if start_ckpt is not None and "env_config" in start_ckpt["config"]:
         saved_env = start_ckpt["config"]["env_config"]
@@ -1071,7 +1179,7 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
     if start_ckpt is not None:
         env_seed = int(np.random.SeedSequence([args.seed, first_iteration]).generate_state(1)[0]) % 2**31
     standing = None  # --init-action standing: the action that holds the standing pose at half torque
-    if args.init_action == "standing" and start_ckpt is None:
+    if args.init_action == "standing" and start_ckpt is None and args.init_from is None:
         probe = make_env(legs=args.legs, torque_limit=limit, **env_config)
         if not hasattr(probe, "action_for"):
             raise UsageError("--init-action standing needs an env with action_for() (RangerJumpEnv)")
@@ -1088,6 +1196,8 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
             agent.actor_mean[-1].bias.copy_(torch.as_tensor(standing))
     optimizer = torch.optim.Adam(agent.parameters(), lr=args.learning_rate, eps=1e-5, fused=True)
     ret_rms = RunningMeanStd(())
+    if init_ckpt is not None:
+        init_from_checkpoint(agent, ret_rms, init_ckpt)
     if start_ckpt is not None:
         agent.load_state_dict(start_ckpt["agent"])
         optimizer.load_state_dict(start_ckpt["optimizer"])
@@ -1182,6 +1292,9 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
         if group_limit[g] != step_limit[t]:  # the curriculum switch, from exactly this step on
             envs.set_torque_limit(step_limit[t], [g])
             group_limit[g] = step_limit[t]
+        if step_switched[t] and not group_switched[g]:  # --switch-env-kwargs: the same step
+            envs.set_reward_args(switch, [g])
+            group_switched[g] = True
         t3 = clock()
         envs.step_async(g)
         timers["sending steps"] += clock() - t3
@@ -1189,6 +1302,8 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
         timers["buffer copies"] += (t1 - t0) + (t3 - t2)
 
     group_limit = [limit] * args.env_groups  # the torque limit each group's envs have now
+    group_switched = [False] * args.env_groups  # whether they have the reward of --switch-env-kwargs yet
+    announced = False
     try:
         for iteration in range(first_iteration, args.num_iterations + 1):
             if args.anneal_lr:
@@ -1202,6 +1317,11 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
             # curriculum_steps, for every env at the same step
             stage_at = [torque_limit_at(global_step + t * E, args) for t in range(n)]
             step_limit = [lim for _, lim in stage_at]
+            step_switched = [bool(switch) and global_step + t * E >= args.curriculum_steps for t in range(n)]
+            if step_switched[-1] and not announced:
+                announced = True
+                changes = ", ".join(f"{k} {env_config.get(k)} -> {v}" for k, v in switch.items())
+                print(("\n" if tty else "") + f"reward from step {args.curriculum_steps:,}: {changes}", flush=True)
             for t, (new_stage, new_limit) in enumerate(stage_at):
                 if new_stage != stage:
                     print(("\n" if tty else "") + f"stage {new_stage} from step {global_step + t * E:,}: torque "

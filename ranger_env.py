@@ -116,7 +116,9 @@ _ARG_RULES = {
     "h_penalty": (_finite, "a finite number [m]"),
     "v_max": (lambda v: _finite(v) and v > 0, "a finite number > 0 [m/s]"),
     "k_a": (lambda v: _finite(v) and v >= 0, "a finite number >= 0"),
-    "p_fall": (lambda v: _finite(v) and v >= 0, "a finite number >= 0"),
+    "yaw_max": (lambda v: v is None or (_finite(v) and 0 < v <= 180), "None (no gate) or a number in (0, 180] [deg]"),
+    "spot_radius": (lambda v: v is None or (_finite(v) and v > 0), "None (no gate) or a finite number > 0 [m]"),
+    "p_fall": (lambda v: v is None or (_finite(v) and v >= 0), "None (the robot's default) or a finite number >= 0"),
     "h_min": (lambda v: _finite(v) and v < 0, "a finite number < 0 [m]"),
     "h_kmin": (lambda v: _finite(v) and v >= 0, "a finite number >= 0 [m]"),
     "init_pose_deg": (_reals(3, lambda x: True), "3 finite angles (HFE, KFE, APD) [deg]"),
@@ -156,7 +158,14 @@ def check_env_args(args: dict[str, Any]) -> None:
 # to crouch at h near h_penalty, where nothing is paid and it falls least, and never jumped in 4.8M steps.
 # Paid from -0.10 m, the cubic reward grows from that crouch to upright standing and on to the first
 # hops, and it learns to jump.
-ROBOT_DEFAULTS = {1: {"h_stimulus": 0.05}, 2: {"h_stimulus": -0.10}}
+# p_fall: at 100 the 3-D robot's every training episode ended in a fall after one to five jumps, in 10M
+# steps; at 300 (with mirror-image exploration noise, ppo_jump.py) falls became rarer month by month of
+# training and its jump tests at 50 N·m began to land.
+ROBOT_DEFAULTS = {1: {"h_stimulus": 0.05, "p_fall": 100.0}, 2: {"h_stimulus": -0.10, "p_fall": 300.0}}
+
+# The reward constants, which may change between two steps (set_reward_args): a reward that tightens at
+# a curriculum switch (ppo_jump.py --switch-env-kwargs).
+REWARD_ARGS = ("k_h", "h_stimulus", "h_penalty", "v_max", "yaw_max", "spot_radius", "k_a", "p_fall")
 
 
 def resolved_config(args: dict[str, Any]) -> dict[str, Any]:
@@ -239,7 +248,11 @@ class RangerJumpEnv(gym.Env):
     `r = r_height + r_angular + r_fall`, each term also in `info` as `reward_<term>`:
     - `r_height = k_h (h - h_stimulus)^3` if h > h_stimulus, `k_h (h - h_penalty)^3` if
       h < h_penalty, else 0; paid only while both horizontal pelvis velocities are within
-      (-v_max, v_max). (The paper writes K_h twice, in eqs. (4) and (9); we apply it once.)
+      (-v_max, v_max), and (only if set; the paper has neither gate) while |theta_d| < yaw_max
+      and while the pelvis is less than `spot_radius` from where the episode started (a jump in
+      place; the policy does not observe that position, only its velocities). (The paper writes
+      K_h twice, in eqs. (4) and (9); we apply it once.)
+    - `set_reward_args(**changes)` changes these constants (`REWARD_ARGS`) between two steps.
     - `r_angular = -k_a (|w_x| + |w_y| + |w_z|)`, pelvis angular velocity.
     - `r_fall = -p_fall` when the robot falls (see Episode End).
 
@@ -276,8 +289,13 @@ class RangerJumpEnv(gym.Env):
     |            |      | see `ROBOT_DEFAULTS` for why the 3-D robot is paid from a slight crouch on |
     | h_penalty | -0.20 | h below which squatting is penalised [m] |
     | v_max | 1.0 | horizontal pelvis speed above which r_height is withheld [m/s] |
+    | yaw_max | None | facing gate: r_height is withheld while the pelvis faces yaw_max or more [deg] away |
+    |         |      | from d (theta_d, which the paper observes "for when facing direction is added to the |
+    |         |      | reward"); None: no gate, the paper's reward |
+    | spot_radius | None | spot gate: r_height is withheld while the pelvis is this far [m] or more from |
+    |             |      | its start (horizontally); None: no gate, the paper's reward |
     | k_a | 0.05 | pelvis angular-velocity penalty gain K_a [1/(rad/s)] |
-    | p_fall | 100.0 | fall penalty P_fall |
+    | p_fall | None | fall penalty P_fall; None: 100 (one leg), 300 (two legs), see `ROBOT_DEFAULTS` |
     | h_min | -0.60 | fall when h drops below this [m]: the pelvis top (0.97 m standing) is then 0.37 m |
     |       |       | above the ground (chosen under the round-1 motors, whose landings sank deeper) |
     | h_kmin | 0.15 | fall when a knee is lower than this [m] (0.38 m standing) |
@@ -318,8 +336,10 @@ class RangerJumpEnv(gym.Env):
         h_stimulus: float | None = None,
         h_penalty: float = -0.20,
         v_max: float = 1.0,
+        yaw_max: float | None = None,
+        spot_radius: float | None = None,
         k_a: float = 0.05,
-        p_fall: float = 100.0,
+        p_fall: float | None = None,
         h_min: float = -0.60,
         h_kmin: float = 0.15,
         init_pose_deg: tuple[float, float, float] = STANDING_POSE_DEG,
@@ -348,8 +368,11 @@ class RangerJumpEnv(gym.Env):
         self.h_stimulus = self.config["h_stimulus"]
         self.h_penalty = h_penalty
         self.v_max = v_max
+        self.yaw_max = yaw_max
+        self.spot_radius = spot_radius
+        self._spot = (0.0, 0.0)  # where the pelvis started this episode (x, y), world
         self.k_a = k_a
-        self.p_fall = p_fall
+        self.p_fall = self.config["p_fall"]
         self.h_min = h_min
         self.h_kmin = h_kmin
         self.reset_noise = reset_noise
@@ -507,6 +530,20 @@ class RangerJumpEnv(gym.Env):
             raise ValueError(f"torque_limit must be a finite number > 0 N·m, got {torque_limit!r}")
         self.torque_limit = t
 
+    def set_reward_args(self, **changes: Any) -> None:
+        """Change reward constants (names in REWARD_ARGS) from the next step on; None: the robot's default."""
+        unknown = sorted(set(changes) - set(REWARD_ARGS))
+        if unknown:
+            raise ValueError(f"set_reward_args: {unknown} cannot change mid-run; allowed: {list(REWARD_ARGS)}")
+        for name, value in changes.items():
+            test, allowed = _ARG_RULES[name]
+            if not test(value):
+                raise ValueError(f"{name} must be {allowed}, got {value!r}")
+        config = resolved_config({**self.config, **changes})
+        for name in changes:
+            self.config[name] = config[name]
+            setattr(self, name, config[name])
+
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         pb.restoreState(self._standing_state, **self._c)
@@ -519,6 +556,7 @@ class RangerJumpEnv(gym.Env):
         self._torques = [0.0] * len(self._joints)
         self._steps = 0
         obs, info = self._observe()
+        self._spot = tuple(info["pelvis_position"][:2])
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -630,8 +668,9 @@ class RangerJumpEnv(gym.Env):
         n = len(states)
         rel = np.concatenate([pos[1:] - pos[0], vel]) @ rot  # p, then p_dot, in pelvis axes
         rel[n:] -= rel[n - 1]  # leg-link velocities relative to the pelvis
+        yaw = math.atan2(rot[1, 0], rot[0, 0])
         obs = np.concatenate([
-            (h, 1.0, 0.0, 0.0, math.atan2(rot[1, 0], rot[0, 0])),  # h, d, theta_d
+            (h, 1.0, 0.0, 0.0, yaw),  # h, d, theta_d
             contact,  # G
             rel.ravel(),  # p, then p_dot
             orn.ravel(), ang.ravel(),  # Theta, Theta_dot
@@ -649,6 +688,7 @@ class RangerJumpEnv(gym.Env):
             "pelvis_orientation": states[0][5],  # quaternion (x, y, z, w), world
             "pelvis_velocity": states[0][6],
             "pelvis_angular_velocity": states[0][7],
+            "yaw": yaw,  # theta_d [rad], without obs_noise
             "torques": np.array(self._torques),
             "torque_limit": self.torque_limit,
         }
@@ -667,17 +707,24 @@ class RangerJumpEnv(gym.Env):
 
     def _reward(self, info: dict[str, Any], fell: bool) -> tuple[float, dict[str, float]]:
         """eq. (3): r = r_height + r_angular + r_fall; the terms, named as in REWARD_TERMS, go into info."""
-        v = info["pelvis_velocity"]
+        v, (x, y) = info["pelvis_velocity"], info["pelvis_position"][:2]
+        away = math.hypot(x - self._spot[0], y - self._spot[1])
         terms = {
-            "reward_height": self._reward_height(info["jump_height"], v[0], v[1]),
+            "reward_height": self._reward_height(info["jump_height"], v[0], v[1], info["yaw"], away),
             "reward_angular": self._reward_angular(info["pelvis_angular_velocity"]),
             "reward_fall": self._reward_fall(fell),
         }
         return sum(terms.values()), terms
 
-    def _reward_height(self, h: float, vx: float, vy: float) -> float:
-        """eqs. (4), (9): cubic reward above H_stimulus, cubic penalty below H_penalty."""
+    def _reward_height(self, h: float, vx: float, vy: float, yaw: float = 0.0, away: float = 0.0) -> float:
+        """eqs. (4), (9): cubic reward above H_stimulus, cubic penalty below H_penalty; withheld while the
+        pelvis moves horizontally faster than v_max, or (if set) faces more than yaw_max [deg] away from d,
+        or is `away` spot_radius [m] or more from where the episode started."""
         if abs(vx) >= self.v_max or abs(vy) >= self.v_max:
+            return 0.0
+        if self.yaw_max is not None and abs(yaw) >= math.radians(self.yaw_max):
+            return 0.0
+        if self.spot_radius is not None and away >= self.spot_radius:
             return 0.0
         if h > self.h_stimulus:
             return self.k_h * (h - self.h_stimulus) ** 3

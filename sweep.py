@@ -95,7 +95,9 @@ class RunSpec:
         legs, t_e, t_a = EXPERIMENTS[self.experiment]
         cmd = [sys.executable, TRAINER.name, "--legs", str(legs), "--t-a", f"{t_a:g}"]  # run in REPO
         if t_e is not None:  # the paper's 10M + 20M, scaled: a third of the run at T_E
-            cmd += ["--t-e", f"{t_e:g}", "--curriculum-steps", str(round(self.total_timesteps / 3))]
+            cmd += ["--t-e", f"{t_e:g}"]
+        if t_e is not None or legs == 2:  # two legs without the curriculum too: their reward tightens at that step
+            cmd += ["--curriculum-steps", str(round(self.total_timesteps / 3))]
         cmd += ["--total-timesteps", str(self.total_timesteps), "--seed", str(self.seed),
                 "--results-dir", repo_relative(self.out_dir), "--run-name", self.name,
                 "--save-every", str(self.save_every), "--cpus", str(cpus), *self.extra_args, "--resume"]  # fmt: skip

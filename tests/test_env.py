@@ -266,15 +266,56 @@ def test_height_reward_is_cubic():
     env.close()
 
 
+def test_facing_gate_withholds_the_height_reward():
+    env = RangerJumpEnv(legs=1, k_h=10.0, h_stimulus=0.1)
+    assert env._reward_height(0.5, 0.0, 0.0, math.radians(90)) > 0  # no gate by default: the paper's reward
+    env.set_reward_args(yaw_max=20.0)
+    assert env._reward_height(0.5, 0.0, 0.0, math.radians(19)) == pytest.approx(10 * 0.4**3)
+    assert env._reward_height(0.5, 0.0, 0.0, math.radians(-21)) == 0.0
+    assert env._reward_height(-0.5, 0.0, 0.0, math.radians(25)) == 0.0  # the squat penalty too, like v_max
+    env.set_reward_args(spot_radius=0.5)
+    assert env._reward_height(0.5, 0.0, 0.0, 0.0, 0.49) > 0 and env._reward_height(0.5, 0.0, 0.0, 0.0, 0.5) == 0.0
+    env.close()
+
+
+def test_spot_gate_measures_from_where_the_episode_started():
+    env = RangerJumpEnv(legs=2, spot_radius=0.05)
+    _, info = env.reset(seed=0)
+    start = np.array(info["pelvis_position"][:2])
+    assert np.allclose(env._spot, start)
+    pos, orn = pb.getBasePositionAndOrientation(env._robot, **env._c)
+    pb.resetBasePositionAndOrientation(env._robot, (pos[0] + 0.1, pos[1], pos[2] + 0.3), orn, **env._c)  # 0.1 m off
+    _, _, _, _, info = env.step(env.action_for(env.config["init_pose_deg"], 0.5))
+    assert info["jump_height"] > env.h_stimulus and info["reward_height"] == 0.0
+    env.set_reward_args(spot_radius=None)
+    assert env._reward_height(info["jump_height"], 0.0, 0.0, 0.0, 0.1) > 0
+    env.close()
+
+
+def test_reward_constants_change_between_steps():
+    env = RangerJumpEnv(legs=2)
+    env.reset(seed=0)
+    env.set_reward_args(v_max=0.3, p_fall=50.0, h_stimulus=None)
+    assert (env.v_max, env.p_fall, env.h_stimulus) == (0.3, 50.0, -0.10)  # None: the robot's default
+    assert env.config["v_max"] == 0.3 and env.config["p_fall"] == 50.0
+    _, _, _, _, info = env.step(env.action_space.sample() * 0)
+    assert "yaw" in info and abs(info["yaw"]) < 0.1
+    with pytest.raises(ValueError, match="cannot change mid-run"):
+        env.set_reward_args(physics_hz=2000)
+    with pytest.raises(ValueError, match="v_max must be"):
+        env.set_reward_args(v_max=-1.0)
+    env.close()
+
+
 def test_robot_defaults_differ_where_documented():
-    """h_stimulus defaults to each robot's value and is recorded resolved; a given value wins."""
+    """h_stimulus and p_fall default to each robot's value and are recorded resolved; a given value wins."""
     from ranger_env import ROBOT_DEFAULTS, resolved_config
 
-    for legs, h in ((1, 0.05), (2, -0.10)):
+    for legs, h, p in ((1, 0.05, 100.0), (2, -0.10, 300.0)):
         assert ROBOT_DEFAULTS[legs]["h_stimulus"] == h
-        assert resolved_config({"legs": legs})["h_stimulus"] == h
+        assert resolved_config({"legs": legs})["h_stimulus"] == h and resolved_config({"legs": legs})["p_fall"] == p
         env = RangerJumpEnv(legs=legs)
-        assert env.h_stimulus == h and env.config["h_stimulus"] == h
+        assert env.h_stimulus == h and env.config["h_stimulus"] == h and env.p_fall == p
         assert env._reward_height(0.0, 0.0, 0.0) == pytest.approx(100.0 * max(0.0, -h) ** 3)
         env.close()
     env = RangerJumpEnv(legs=2, h_stimulus=0.05)

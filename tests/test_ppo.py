@@ -118,6 +118,66 @@ def test_curriculum_switch_at_the_right_step_for_every_env(tmp_path, monkeypatch
                                                                       ("2", 40.0)]  # fmt: skip
 
 
+class RewardRecordingEnv(ppo_jump.RangerJumpEnv):
+    """Records the v_max of every step it takes (in-process runs only)."""
+
+    log: list[list[float]] = []
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.v_maxes = []
+        RewardRecordingEnv.log.append(self.v_maxes)
+
+    def step(self, action):
+        self.v_maxes.append(self.v_max)
+        return super().step(action)
+
+
+@pytest.mark.parametrize("t_e", [None, 120.0], ids=["plain", "curriculum"])
+def test_switch_env_kwargs_change_the_reward_at_the_switch_step(tmp_path, monkeypatch, t_e):
+    monkeypatch.setattr(RewardRecordingEnv, "log", [])
+    args = tiny_args(tmp_path, t_e=t_e, t_a=40.0, curriculum_steps=1000, total_timesteps=2048, save_every=10**6,
+                     env_groups=2, switch_env_kwargs='{"v_max": 0.25}')  # fmt: skip
+    run_dir = ppo_jump.train(args, make_env=RewardRecordingEnv)
+    trained = [v for v in RewardRecordingEnv.log if len(v) == 512]
+    assert len(trained) == 4
+    for v_maxes in trained:  # in plain training as with the curriculum: the same step for every env
+        assert v_maxes == [1.0] * 250 + [0.25] * 262
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["switch_env_kwargs"] == {"v_max": 0.25} and config["env_config"]["v_max"] == 1.0
+
+
+def test_two_legged_defaults_are_resolved_and_recorded(tmp_path):
+    run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=512, save_every=512))
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["exploration"] == "mirror" and config["switch_env_kwargs"] == ppo_jump.SWITCH_DEFAULTS[2]
+    assert config["env_config"]["p_fall"] == 300.0 and config["env_config"]["h_stimulus"] == -0.10
+    one = ppo_jump.train(tiny_args(tmp_path, legs=1, total_timesteps=512, save_every=512))
+    config = json.loads((one / "config.json").read_text())
+    assert config["exploration"] == "independent" and config["switch_env_kwargs"] == {}
+    assert config["env_config"]["p_fall"] == 100.0
+
+
+def test_a_run_saved_before_a_setting_existed_resumes_without_it(tmp_path):
+    """A run made before --exploration and --switch-env-kwargs existed goes on as it was made, not with
+    today's two-legged defaults."""
+    run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=512, save_every=512,
+                                       exploration="independent", switch_env_kwargs="{}"))  # fmt: skip
+    ckpt_path = run_dir / "checkpoints" / "ckpt_000000512.pt"
+    ckpt = torch.load(ckpt_path, weights_only=True)
+    for name in ("exploration", "switch_env_kwargs", "init_from"):
+        del ckpt["config"][name]
+    torch.save(ckpt, ckpt_path)
+    args = tiny_args(tmp_path, legs=2, total_timesteps=1024, save_every=512, resume=True)
+    ppo_jump.resume_settings(args, dict(ckpt["config"]))
+    assert (args.exploration, args.switch_env_kwargs, args.init_from) == ("independent", "{}", None)
+    ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=1024, save_every=512, resume=True))
+    config = json.loads((run_dir / "config.json").read_text())
+    assert "exploration" not in config and len(config["resumed"]) == 1
+    with pytest.raises(ppo_jump.UsageError, match="--exploration is mirror but the run was made with independent"):
+        ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=2048, resume=True, exploration="mirror"))
+
+
 def test_vec_env_workers_switch_every_env():
     envs = ppo_jump.VecEnv(6, 3, 2, 1, 100.0, {}, seed=0)
     try:
@@ -284,7 +344,10 @@ def test_existing_run_is_not_overwritten(tmp_path):
         (["--seed", "-1"], "--seed must be >= 0"),
         (["--init-action", "crouch"], "--init-action must be one of auto, zero, standing"),
         (["--exploration", "mirror"], "--exploration mirror needs two legs"),
-        (["--legs", "2", "--exploration", "wild"], "--exploration must be one of independent, mirror"),
+        (["--legs", "2", "--exploration", "wild"], "--exploration must be one of auto, independent, mirror"),
+        (["--switch-env-kwargs", '{"friction": 0.5}'], "cannot change mid-run"),
+        (["--switch-env-kwargs", '{"v_max": 0}'], "v_max must be a finite number > 0"),
+        (["--switch-env-kwargs", "[1]"], "--switch-env-kwargs must be a JSON object"),
     ],
 )  # fmt: skip
 def test_bad_input_is_one_line_and_exit_2(tmp_path, flags, message):
@@ -427,6 +490,26 @@ def test_config_records_every_env_argument_and_a_changed_default_replays_the_sam
     act, cfg = ppo_jump.load_policy(ckpt)
     after = ppo_jump.jump_test(act, 1, cfg["t_a"], 1.0, ppo_jump.env_config_of(cfg), seed=0)
     assert after == before
+
+
+def test_init_from_starts_a_new_run_from_a_checkpoints_networks(tmp_path):
+    src = ppo_jump.train(tiny_args(tmp_path, total_timesteps=512, save_every=512, run_name="src"))
+    ckpt = src / "checkpoints" / "ckpt_000000512.pt"
+    trained = torch.load(ckpt, weights_only=True)
+    args = tiny_args(tmp_path, total_timesteps=512, save_every=512, run_name="ft", init_from=str(ckpt),
+                     env_kwargs=json.dumps({"v_max": 0.3}))  # fmt: skip
+    ft = ppo_jump.train(args)
+    start = torch.load(ft / "checkpoints" / "ckpt_000000000.pt", weights_only=True)
+    for name, value in trained["agent"].items():  # the new run's step 0 is the old run's policy
+        assert torch.equal(start["agent"][name], value), name
+    assert start["ret_rms"] == trained["ret_rms"] and start["global_step"] == 0
+    config = json.loads((ft / "config.json").read_text())
+    assert config["init_from"] == str(ckpt) and config["env_config"]["v_max"] == 0.3
+    fresh = ppo_jump.train(tiny_args(tmp_path, total_timesteps=512, save_every=512, run_name="fresh"))
+    fresh_start = torch.load(fresh / "checkpoints" / "ckpt_000000000.pt", weights_only=True)
+    assert not all(torch.equal(fresh_start["agent"][k], start["agent"][k]) for k in start["agent"])  # not by chance
+    r = run_cli("--legs", "2", "--init-from", str(ckpt), "--results-dir", str(tmp_path / "x"))
+    assert r.returncode == 2 and "--legs 1" in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
 def test_resume_with_other_env_settings_is_refused(tmp_path):

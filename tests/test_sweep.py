@@ -36,6 +36,8 @@ def test_the_grid_keeps_the_papers_stage_ratio_and_names_runs_like_the_trainer(t
     assert cmd[cmd.index("--t-e") + 1] == "150" and cmd[cmd.index("--cpus") + 1] == "1"
     no_curriculum = next(s for s in specs if s.experiment == "1leg_ta100").command(cpus=1)
     assert "--t-e" not in no_curriculum and "--curriculum-steps" not in no_curriculum
+    two_legs_alone = next(s for s in specs if s.experiment == "2leg_ta50").command(cpus=1)  # its reward switch
+    assert "--t-e" not in two_legs_alone and two_legs_alone[two_legs_alone.index("--curriculum-steps") + 1] == "2000000"
     for s in specs:  # the names are ppo_jump.py's own defaults for these flags
         import ppo_jump
 
