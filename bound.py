@@ -232,6 +232,13 @@ def env_config_for(legs: int, torque_limit: float, env_kwargs: str) -> dict[str,
         raise UsageError(str(e)) from None
 
 
+def physics_of(env_config: dict[str, Any]) -> dict[str, Any]:
+    """The settings that move the robot: a jump's apex does not depend on the reward's constants."""
+    from ranger_env import REWARD_ARGS
+
+    return {k: v for k, v in env_config.items() if k not in REWARD_ARGS}
+
+
 def run_optimise(args: OptimiseArgs) -> int:
     import ppo_jump
 
@@ -248,7 +255,7 @@ def run_optimise(args: OptimiseArgs) -> int:
     previous: dict[str, Any] = {"restarts": [], "command": [], "wall_seconds": 0.0}
     if args.more and path.exists():
         previous = load_bound(path)
-        if previous["env_config"] != env_config:
+        if physics_of(previous["env_config"]) != physics_of(env_config):
             raise UsageError(f"--more: {path} was optimised in another env; leave --more out to start afresh")
         for r in previous["restarts"]:  # files before per-restart x: the best restart's x is the file's
             if "x" not in r and r["apex"] == previous["apex"]:

@@ -170,6 +170,7 @@ def run_settings(config: dict[str, Any]) -> tuple[tuple[str, str], ...]:
     if isinstance(config.get("ppo"), dict) and isinstance(config.get("env_config"), dict):
         # the trainer wrote its learning settings and the resolved env apart: compare exactly those
         out = {**config["ppo"], **{k: v for k, v in config["env_config"].items() if k != "render_size"}}
+        out["switch_env_kwargs"] = config.get("switch_env_kwargs", {})  # the reward from the switch on
         return tuple(sorted((k, json.dumps(v, sort_keys=True)) for k, v in out.items()))
     # older configs: every flag but those that only say where or how fast a run went
     out = {k: v for k, v in config.items() if k not in NOT_SETTINGS and k not in ("env_kwargs", "env_config")}

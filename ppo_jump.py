@@ -51,8 +51,7 @@ class Args:
     t_e: float | None = None
     """T_E, the enlarged torque limit of curriculum stage 1 [N·m]; unset or equal to --t-a: plain training"""
     curriculum_steps: int = 10_000_000
-    """steps of stage 1 (at T_E) before every env switches to T_A, and --switch-env-kwargs change the reward
-    (in plain training only the latter)"""
+    """steps of stage 1 (at T_E) before every env switches to T_A (ignored in plain training)"""
     total_timesteps: int = 30_000_000
     """total environment steps, both stages together"""
     seed: int = 1
@@ -61,10 +60,14 @@ class Args:
     """JSON object of extra RangerJumpEnv keyword arguments (reward constants, gains, rates), e.g. '{"k_h": 50}'"""
     switch_env_kwargs: str = "auto"
     """JSON object of reward constants (k_h, h_stimulus, h_penalty, v_max, yaw_max, spot_radius, k_a, p_fall)
-    that change at --curriculum-steps, in plain training too (so that a run without the curriculum is paid as
-    one with it);
-    "auto": the robot's own (two legs: {"v_max": 0.15, "yaw_max": 20, "spot_radius": 0.5}, see SWITCH_DEFAULTS;
-    one leg: none)"""
+    that change at --reward-switch-steps, in plain training too (so that a run without the curriculum is paid
+    as one with it); "auto": the robot's own (two legs: {"v_max": 0.15, "yaw_max": 20, "spot_radius": 0.5},
+    see SWITCH_DEFAULTS; one leg: none)"""
+    reward_switch_steps: int | None = None
+    """the step from which --switch-env-kwargs hold; default: halfway through stage 2, i.e. --curriculum-steps
+    plus half the rest (6.5M of 10M with --curriculum-steps 3000000), so that the robot has learned to jump
+    with the real motors before it is paid only for jumps in place. --resume may move it while neither the
+    old step nor the new one has been reached (recorded in config.json)"""
 
     # --- run folder, logs, checkpoints
     results_dir: str = "runs"
@@ -226,11 +229,12 @@ def torque_limit_at(global_step: int, args: Args) -> tuple[int, float]:
 
 INIT_ACTIONS = ("auto", "zero", "standing")
 
-# --switch-env-kwargs auto: the reward each robot gets from --curriculum-steps on. Two legs: once it has
-# learned to jump, the 3-D robot is paid only for jumps in place and facing ahead (a horizontal speed
-# under 0.15 m/s, within 20 degrees of d, within 0.5 m of its start): without these gates its jumps
+# --switch-env-kwargs auto: the reward each robot gets from --reward-switch-steps on. Two legs: once it has
+# learned to jump at T_A, the 3-D robot is paid only for jumps in place and facing ahead (a horizontal
+# speed under 0.15 m/s, within 20 degrees of d, within 0.5 m of its start): without these gates its jumps
 # drifted 2-10 m and turned by about 50 degrees in 30 s. From the start, a speed gate alone made it timid
-# (it learned to stand still before it jumped), so they come in with the switch.
+# (it learned to stand still before it jumped); at the torque switch itself the gates withheld almost all
+# of its height reward (the jumps learned at T_E do not pass them), so they come halfway through stage 2.
 SWITCH_DEFAULTS: dict[int, dict[str, Any]] = {1: {}, 2: {"v_max": 0.15, "yaw_max": 20.0, "spot_radius": 0.5}}
 
 
@@ -244,6 +248,12 @@ def resolved_exploration(legs: int, exploration: str) -> str:
 
 def resolved_switch_env_kwargs(legs: int, text: str) -> str:
     return json.dumps(SWITCH_DEFAULTS.get(legs, {})) if text == "auto" else text
+
+
+def resolved_reward_switch_steps(args: Args) -> int:
+    if args.reward_switch_steps is not None:
+        return args.reward_switch_steps
+    return args.curriculum_steps + max(0, args.total_timesteps - args.curriculum_steps) // 2
 
 
 EXPLORATIONS = ("auto", "independent", "mirror")
@@ -288,6 +298,8 @@ def check_args(args: Args) -> dict[str, Any]:
         raise UsageError(f"--total-timesteps must be > 0, got {args.total_timesteps}")
     if args.curriculum_steps <= 0:
         raise UsageError(f"--curriculum-steps must be > 0, got {args.curriculum_steps}")
+    if args.reward_switch_steps is not None and args.reward_switch_steps < 0:
+        raise UsageError(f"--reward-switch-steps must be >= 0, got {args.reward_switch_steps}")
     if args.curriculum and not 0 < args.curriculum_steps < args.total_timesteps:
         raise UsageError(
             f"--curriculum-steps must lie between 0 and --total-timesteps ({args.total_timesteps}), "
@@ -396,14 +408,17 @@ RUN_ONLY_FLAGS = (
 PPO_SETTINGS = ("num_envs", "num_steps", "learning_rate", "anneal_lr", "gamma", "gae_lambda", "num_minibatches",
                 "update_epochs", "norm_adv", "clip_coef", "clip_vloss", "ent_coef", "vf_coef", "max_grad_norm",
                 "target_kl", "hidden", "init_log_std", "init_action", "norm_reward", "exploration",
-                "eval_seconds")
+                "eval_seconds")  # fmt: skip
 # What a run saved before a setting existed ran with: a resumed old run keeps it (not today's default).
-SETTINGS_BEFORE_THEY_EXISTED = {"exploration": "independent", "switch_env_kwargs": "{}", "init_from": None}  # fmt: skip
+SETTINGS_BEFORE_THEY_EXISTED = {"exploration": "independent", "switch_env_kwargs": "{}", "init_from": None}
 
 
-def resume_settings(args: Args, saved: dict[str, Any]) -> None:
-    """Set every training setting of `args` to the saved run's; refuse a flag given with another value."""
+def resume_settings(args: Args, saved: dict[str, Any], global_step: int | None = None) -> None:
+    """Set every training setting of `args` to the saved run's; refuse a flag given with another value (but a
+    longer run, and a reward switch moved before it has happened, at `global_step`)."""
     defaults = Args()
+    if "reward_switch_steps" not in saved and "curriculum_steps" in saved:  # made before the flag: it switched
+        saved["reward_switch_steps"] = saved["curriculum_steps"]  # the reward with the torque limit
     for f in fields(Args):
         if f.name in RUN_ONLY_FLAGS or (f.name not in saved and f.name not in SETTINGS_BEFORE_THEY_EXISTED):
             continue
@@ -420,6 +435,13 @@ def resume_settings(args: Args, saved: dict[str, Any]) -> None:
                   "the new length from here on (recorded in config.json)", flush=True)  # fmt: skip
             saved.setdefault("extended", []).append({"from": old, "to": given})
             saved["total_timesteps"] = given
+            continue
+        if (f.name == "reward_switch_steps" and given is not None and given != old and global_step is not None
+                and global_step < min(given, old)):  # fmt: skip
+            print(f"moving the reward switch from step {old:,} to {given:,} (neither reached yet; recorded in "
+                  "config.json)", flush=True)  # fmt: skip
+            saved.setdefault("rescheduled", []).append({"at_step": global_step, "from": old, "to": given})
+            saved["reward_switch_steps"] = given
             continue
         if given != default and given != old:
             flag = "--" + f.name.replace("_", "-")
@@ -1128,7 +1150,7 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
     start_ckpt = None
     if args.resume and found:
         start_ckpt = load_checkpoint(found[-1])
-        resume_settings(args, start_ckpt["config"])
+        resume_settings(args, start_ckpt["config"], start_ckpt["global_step"])
     elif found:
         raise UsageError(f"{run_dir} already holds a run: pass --resume to continue it or --run-name for a new one")
     elif run_dir.exists() and any(run_dir.iterdir()):  # killed before its first checkpoint: nothing to keep
@@ -1140,6 +1162,7 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
     args.init_action = resolved_init_action(args.legs, args.init_action)
     args.exploration = resolved_exploration(args.legs, args.exploration)
     args.switch_env_kwargs = resolved_switch_env_kwargs(args.legs, args.switch_env_kwargs)
+    args.reward_switch_steps = resolved_reward_switch_steps(args)
     env_kwargs = check_args(args)
     switch = parse_switch_env_kwargs(args.switch_env_kwargs)
     init_ckpt = init_checkpoint(args) if start_ckpt is None and args.init_from is not None else None
@@ -1317,11 +1340,11 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
             # curriculum_steps, for every env at the same step
             stage_at = [torque_limit_at(global_step + t * E, args) for t in range(n)]
             step_limit = [lim for _, lim in stage_at]
-            step_switched = [bool(switch) and global_step + t * E >= args.curriculum_steps for t in range(n)]
+            step_switched = [bool(switch) and global_step + t * E >= args.reward_switch_steps for t in range(n)]
             if step_switched[-1] and not announced:
                 announced = True
                 changes = ", ".join(f"{k} {env_config.get(k)} -> {v}" for k, v in switch.items())
-                print(("\n" if tty else "") + f"reward from step {args.curriculum_steps:,}: {changes}", flush=True)
+                print(("\n" if tty else "") + f"reward from step {args.reward_switch_steps:,}: {changes}", flush=True)
             for t, (new_stage, new_limit) in enumerate(stage_at):
                 if new_stage != stage:
                     print(("\n" if tty else "") + f"stage {new_stage} from step {global_step + t * E:,}: torque "

@@ -137,7 +137,7 @@ class RewardRecordingEnv(ppo_jump.RangerJumpEnv):
 def test_switch_env_kwargs_change_the_reward_at_the_switch_step(tmp_path, monkeypatch, t_e):
     monkeypatch.setattr(RewardRecordingEnv, "log", [])
     args = tiny_args(tmp_path, t_e=t_e, t_a=40.0, curriculum_steps=1000, total_timesteps=2048, save_every=10**6,
-                     env_groups=2, switch_env_kwargs='{"v_max": 0.25}')  # fmt: skip
+                     env_groups=2, switch_env_kwargs='{"v_max": 0.25}', reward_switch_steps=1000)  # fmt: skip
     run_dir = ppo_jump.train(args, make_env=RewardRecordingEnv)
     trained = [v for v in RewardRecordingEnv.log if len(v) == 512]
     assert len(trained) == 4
@@ -145,6 +145,21 @@ def test_switch_env_kwargs_change_the_reward_at_the_switch_step(tmp_path, monkey
         assert v_maxes == [1.0] * 250 + [0.25] * 262
     config = json.loads((run_dir / "config.json").read_text())
     assert config["switch_env_kwargs"] == {"v_max": 0.25} and config["env_config"]["v_max"] == 1.0
+
+
+def test_reward_switch_defaults_to_halfway_through_stage_2_and_moves_only_before_it_happens(tmp_path):
+    assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args(curriculum_steps=3_000_000,
+                                                               total_timesteps=10_000_000)) == 6_500_000
+    assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args()) == 20_000_000  # the paper's 10M + 20M
+    args = dict(legs=2, t_e=100.0, curriculum_steps=512, total_timesteps=1024, save_every=512)
+    run_dir = ppo_jump.train(tiny_args(tmp_path, **args))
+    assert json.loads((run_dir / "config.json").read_text())["reward_switch_steps"] == 768
+    (run_dir / "checkpoints" / "ckpt_000001024.pt").unlink()  # back to the checkpoint at 512: the switch is ahead
+    ppo_jump.train(tiny_args(tmp_path, **args, resume=True, reward_switch_steps=900))
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["reward_switch_steps"] == 900 and config["rescheduled"] == [{"at_step": 512, "from": 768, "to": 900}]
+    with pytest.raises(ppo_jump.UsageError, match="--reward-switch-steps is 600 but the run was made with 900"):
+        ppo_jump.train(tiny_args(tmp_path, **{**args, "total_timesteps": 2048}, resume=True, reward_switch_steps=600))
 
 
 def test_two_legged_defaults_are_resolved_and_recorded(tmp_path):
