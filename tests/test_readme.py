@@ -33,7 +33,8 @@ def test_every_function_in_the_equation_table_exists():
 
 
 def test_every_flag_is_experiment_learning_or_run_only():
-    experiment = {"legs", "t_a", "t_e", "curriculum_steps", "total_timesteps", "seed", "env_kwargs", "save_every"}
+    experiment = {"legs", "t_a", "t_e", "curriculum_steps", "total_timesteps", "seed", "env_kwargs", "save_every",
+                  "switch_env_kwargs", "reward_switch_steps", "init_from"}  # fmt: skip
     learning, run_only = set(ppo_jump.PPO_SETTINGS), set(ppo_jump.RUN_ONLY_FLAGS)
     assert not (experiment & learning or experiment & run_only or learning & run_only)
     assert {f.name for f in fields(ppo_jump.Args)} == experiment | learning | run_only
