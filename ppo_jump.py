@@ -349,13 +349,19 @@ def check_args(args: Args) -> dict[str, Any]:
 NOT_ENV_KWARGS = ("legs", "torque_limit", "render_mode")  # set by the trainer and the jump test themselves
 
 
-def parse_switch_env_kwargs(text: str) -> dict[str, Any]:
+def _json_object(text: str, flag: str, example: str) -> dict[str, Any]:
+    """A flag's JSON object, or a one-line UsageError saying what is wrong."""
     try:
         kwargs = json.loads(text)
     except json.JSONDecodeError as e:
-        raise UsageError(f"--switch-env-kwargs must be a JSON object or auto, e.g. '{{\"v_max\": 0.3}}': {e}") from None
+        raise UsageError(f"{flag} must be a JSON object, e.g. '{example}': {e}") from None
     if not isinstance(kwargs, dict):
-        raise UsageError(f"--switch-env-kwargs must be a JSON object, got {text!r}")
+        raise UsageError(f"{flag} must be a JSON object, got {text!r}")
+    return kwargs
+
+
+def parse_switch_env_kwargs(text: str) -> dict[str, Any]:
+    kwargs = _json_object(text, "--switch-env-kwargs", '{"v_max": 0.3}')
     unknown = sorted(set(kwargs) - set(REWARD_ARGS))
     if unknown:
         raise UsageError(f"--switch-env-kwargs: {unknown} cannot change mid-run; allowed: {list(REWARD_ARGS)}")
@@ -363,12 +369,7 @@ def parse_switch_env_kwargs(text: str) -> dict[str, Any]:
 
 
 def parse_env_kwargs(text: str) -> dict[str, Any]:
-    try:
-        kwargs = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise UsageError(f"--env-kwargs must be a JSON object, e.g. '{{\"k_h\": 50}}': {e}") from None
-    if not isinstance(kwargs, dict):
-        raise UsageError(f"--env-kwargs must be a JSON object, got {text!r}")
+    kwargs = _json_object(text, "--env-kwargs", '{"k_h": 50}')
     allowed = set(ENV_ARGS) - set(NOT_ENV_KWARGS)
     unknown = sorted(set(kwargs) - allowed)
     if unknown:

@@ -707,8 +707,10 @@ class RangerJumpEnv(gym.Env):
 
     def _reward(self, info: dict[str, Any], fell: bool) -> tuple[float, dict[str, float]]:
         """eq. (3): r = r_height + r_angular + r_fall; the terms, named as in REWARD_TERMS, go into info."""
-        v, (x, y) = info["pelvis_velocity"], info["pelvis_position"][:2]
-        away = math.hypot(x - self._spot[0], y - self._spot[1])
+        v, away = info["pelvis_velocity"], 0.0
+        if self.spot_radius is not None:  # only then: this runs at every step
+            x, y = info["pelvis_position"][:2]
+            away = math.hypot(x - self._spot[0], y - self._spot[1])
         terms = {
             "reward_height": self._reward_height(info["jump_height"], v[0], v[1], info["yaw"], away),
             "reward_angular": self._reward_angular(info["pelvis_angular_velocity"]),

@@ -89,19 +89,25 @@ def test_standing_init_action_holds_the_standing_pose(tmp_path, legs):
     assert np.abs(auto(obs) - (standing if legs == 2 else 0.0)).max() < 0.1
 
 
-class LimitRecordingEnv(ppo_jump.RangerJumpEnv):
-    """Records the torque limit of every step it takes (in-process runs only)."""
+class RecordingEnv(ppo_jump.RangerJumpEnv):
+    """Records the value of its attribute `watch` at every step it takes, one list per env, in the
+    subclass's `log` (in-process runs only)."""
 
+    watch = ""
     log: list[list[float]] = []
 
     def __init__(self, **kw):
         super().__init__(**kw)
-        self.limits = []
-        LimitRecordingEnv.log.append(self.limits)
+        self.seen = []
+        type(self).log.append(self.seen)
 
     def step(self, action):
-        self.limits.append(self.torque_limit)
+        self.seen.append(getattr(self, self.watch))
         return super().step(action)
+
+
+class LimitRecordingEnv(RecordingEnv):
+    watch = "torque_limit"
 
 
 def test_curriculum_switch_at_the_right_step_for_every_env(tmp_path, monkeypatch):
@@ -118,19 +124,8 @@ def test_curriculum_switch_at_the_right_step_for_every_env(tmp_path, monkeypatch
                                                                       ("2", 40.0)]  # fmt: skip
 
 
-class RewardRecordingEnv(ppo_jump.RangerJumpEnv):
-    """Records the v_max of every step it takes (in-process runs only)."""
-
-    log: list[list[float]] = []
-
-    def __init__(self, **kw):
-        super().__init__(**kw)
-        self.v_maxes = []
-        RewardRecordingEnv.log.append(self.v_maxes)
-
-    def step(self, action):
-        self.v_maxes.append(self.v_max)
-        return super().step(action)
+class RewardRecordingEnv(RecordingEnv):
+    watch = "v_max"
 
 
 @pytest.mark.parametrize("t_e", [None, 120.0], ids=["plain", "curriculum"])
