@@ -163,8 +163,11 @@ def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, 
               make_env=RangerJumpEnv) -> dict[str, float]:  # fmt: skip
     """Roll out the mean action for `seconds` at T_A; the paper's figure is max_jump_height.
 
-    num_jumps counts the flights of `find_flights`; airtime is every step in the air. `frames`
-    (a list) collects rendered images when given.
+    num_jumps counts the flights of `find_flights`; airtime is every step in the air.
+    first_jump_height is the apex of the first flight that rises above the start (a drop, the feet
+    leaving the ground as the robot falls into its crouch, does not): a jump from standing, the
+    figure to hold beside a single open-loop jump (bound.py). `frames` (a list) collects rendered
+    images when given.
     """
     env = make_env(legs=legs, torque_limit=t_a, render_mode=render_mode,
                    **{**env_kwargs, **standing_start(env_kwargs), "max_episode_seconds": seconds})  # fmt: skip
@@ -172,11 +175,14 @@ def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, 
     env.close()
     if frames is not None:
         frames.extend(trace.frames[k] for k in sorted(trace.frames))
+    flights = find_flights(trace)
+    apexes = [float(trace.heights[a:b].max()) for a, b in flights]
     return {
         "max_jump_height": max(0.0, float(trace.heights.max(initial=0.0))),
+        "first_jump_height": next((h for h in apexes if h > 0), 0.0),
         "max_foot_clearance": max(trace.start_clearance, float(trace.clearance.max(initial=-math.inf))),
         "airtime": _airtime(trace),
-        "num_jumps": len(find_flights(trace)),
+        "num_jumps": len(flights),
         "fell": int(trace.terminated),
         **stability(trace),
     }

@@ -964,8 +964,8 @@ TRAIN_COLUMNS = [
     "value_loss", "policy_loss", "entropy", "approx_kl", "clip_frac", "explained_variance", "rollout_sps",
     "update_seconds",
 ]  # fmt: skip
-EVAL_COLUMNS = ["global_step", "stage", "torque_limit", "max_jump_height", "max_foot_clearance", "airtime",
-                "num_jumps", "fell", "apex_tilt_deg", "yaw_drift_deg", "horizontal_drift_m", "checkpoint"]  # fmt: skip
+EVAL_COLUMNS = ["global_step", "stage", "torque_limit", "max_jump_height", "first_jump_height", "max_foot_clearance",
+                "airtime", "num_jumps", "fell", "apex_tilt_deg", "yaw_drift_deg", "horizontal_drift_m", "checkpoint"]  # fmt: skip
 WALL_CLOCK_COLUMNS = {"wall_time", "sps", "rollout_sps", "update_seconds"}
 
 

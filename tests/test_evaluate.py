@@ -206,3 +206,26 @@ def test_the_jump_test_reports_stability_for_both_robots():
         assert r["fell"] == 0 and r["num_jumps"] == 0
         # standing still: upright, no turn, no wander (the reset noise moves it by millimetres)
         assert r["apex_tilt_deg"] == 0.0 and r["yaw_drift_deg"] < 2.0 and r["horizontal_drift_m"] < 0.05
+
+
+class DropEnv(FakeEnv):
+    """A drop into the crouch (feet off the ground while the pelvis falls), then two jumps."""
+
+    def __init__(self, **_kwargs) -> None:
+        heights = two_jumps()[::-1].copy()  # the high jump first (steps 35-49), then the low hop (70-79)
+        heights[0:10] = -0.01 * np.arange(1, 11)
+        self.air = heights != 0
+        super().__init__(heights)
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, object]]:
+        obs, r, term, trunc, info = super().step(action)
+        return obs, r, term, trunc, {**info, "airborne": bool(self.air[self.k - 1])}
+
+
+def test_jump_test_reports_the_first_jump_from_standing_not_the_drop() -> None:
+    result = evaluate.jump_test(fake_policy, 1, 50.0, 2.0, {}, make_env=DropEnv)
+    assert result["num_jumps"] == 3  # the drop is a flight too
+    assert result["first_jump_height"] == pytest.approx(two_jumps()[50:65].max())
+    assert result["max_jump_height"] == pytest.approx(result["first_jump_height"])
+    standing = evaluate.jump_test(fake_policy, 1, 50.0, 2.0, {}, make_env=lambda **kw: FakeEnv(np.zeros(100)))
+    assert standing["first_jump_height"] == 0.0 and standing["num_jumps"] == 0
