@@ -67,7 +67,8 @@ class Args:
     """the step from which --switch-env-kwargs hold; default: halfway through stage 2, i.e. --curriculum-steps
     plus half the rest (6.5M of 10M with --curriculum-steps 3000000), so that the robot has learned to jump
     with the real motors before it is paid only for jumps in place. --resume may move it while neither the
-    old step nor the new one has been reached (recorded in config.json)"""
+    old step nor the new one has been reached, and change --switch-env-kwargs while the switch is ahead
+    (both recorded in config.json)"""
 
     # --- run folder, logs, checkpoints
     results_dir: str = "runs"
@@ -416,7 +417,7 @@ SETTINGS_BEFORE_THEY_EXISTED = {"exploration": "independent", "switch_env_kwargs
 
 def resume_settings(args: Args, saved: dict[str, Any], global_step: int | None = None) -> None:
     """Set every training setting of `args` to the saved run's; refuse a flag given with another value (but a
-    longer run, and a reward switch moved before it has happened, at `global_step`)."""
+    longer run, and a reward switch moved or changed before it has happened, at `global_step`)."""
     defaults = Args()
     if "reward_switch_steps" not in saved and "curriculum_steps" in saved:  # made before the flag: it switched
         saved["reward_switch_steps"] = saved["curriculum_steps"]  # the reward with the torque limit
@@ -436,6 +437,15 @@ def resume_settings(args: Args, saved: dict[str, Any], global_step: int | None =
                   "the new length from here on (recorded in config.json)", flush=True)  # fmt: skip
             saved.setdefault("extended", []).append({"from": old, "to": given})
             saved["total_timesteps"] = given
+            continue
+        at = [saved.get("reward_switch_steps"), args.reward_switch_steps]
+        switch_ahead = global_step is not None and at[0] is not None and global_step < min(s for s in at if s is not None)
+        if f.name == "switch_env_kwargs" and given != old and switch_ahead:  # not paid yet: may change
+            print(f"changing the reward from step {saved['reward_switch_steps']:,} from {old} to {given} (not reached "
+                  "yet; recorded in config.json)", flush=True)  # fmt: skip
+            saved.setdefault("switch_changed", []).append({"at_step": global_step, "from": old, "to": given})
+            saved["switch_env_kwargs"] = given
+            setattr(args, f.name, json.dumps(given))
             continue
         if (f.name == "reward_switch_steps" and given is not None and given != old and global_step is not None
                 and global_step < min(given, old)):  # fmt: skip

@@ -543,3 +543,16 @@ def test_robustness_report_is_written_into_the_run_folder(tmp_path):
     assert all(len(c["tests"]) == 2 for c in report["conditions"].values())
     # the untrained policy falls over: the finer-solve check cannot pass
     assert report["passes"] is False and "does not pass" in path.read_text()
+
+
+def test_resume_may_change_the_switch_reward_only_while_the_switch_is_ahead(tmp_path):
+    args = dict(legs=2, t_e=100.0, curriculum_steps=512, total_timesteps=1024, save_every=512)
+    run_dir = ppo_jump.train(tiny_args(tmp_path, **args))  # reward switch at 768
+    (run_dir / "checkpoints" / "ckpt_000001024.pt").unlink()  # back to 512: the switch is ahead
+    ppo_jump.train(tiny_args(tmp_path, **args, resume=True, switch_env_kwargs='{"v_max": 0.08}'))
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["switch_env_kwargs"] == {"v_max": 0.08}
+    assert config["switch_changed"] == [{"at_step": 512, "from": ppo_jump.SWITCH_DEFAULTS[2], "to": {"v_max": 0.08}}]
+    with pytest.raises(ppo_jump.UsageError, match="--switch-env-kwargs is .* but the run was made with"):
+        ppo_jump.train(tiny_args(tmp_path, **{**args, "total_timesteps": 2048}, resume=True,
+                                 switch_env_kwargs='{"v_max": 0.2}'))  # at 1024 the switch has happened
