@@ -421,6 +421,9 @@ def resume_settings(args: Args, saved: dict[str, Any], global_step: int | None =
     defaults = Args()
     if "reward_switch_steps" not in saved and "curriculum_steps" in saved:  # made before the flag: it switched
         saved["reward_switch_steps"] = saved["curriculum_steps"]  # the reward with the torque limit
+    # the reward switch may move, or its reward change, while neither its old step nor a new one is reached
+    steps = [s for s in (saved.get("reward_switch_steps"), args.reward_switch_steps) if s is not None]
+    switch_ahead = global_step is not None and bool(steps) and global_step < min(steps)
     for f in fields(Args):
         if f.name in RUN_ONLY_FLAGS or (f.name not in saved and f.name not in SETTINGS_BEFORE_THEY_EXISTED):
             continue
@@ -438,8 +441,6 @@ def resume_settings(args: Args, saved: dict[str, Any], global_step: int | None =
             saved.setdefault("extended", []).append({"from": old, "to": given})
             saved["total_timesteps"] = given
             continue
-        at = [saved.get("reward_switch_steps"), args.reward_switch_steps]
-        switch_ahead = global_step is not None and at[0] is not None and global_step < min(s for s in at if s is not None)
         if f.name == "switch_env_kwargs" and given != old and switch_ahead:  # not paid yet: may change
             print(f"changing the reward from step {saved['reward_switch_steps']:,} from {old} to {given} (not reached "
                   "yet; recorded in config.json)", flush=True)  # fmt: skip
@@ -447,8 +448,7 @@ def resume_settings(args: Args, saved: dict[str, Any], global_step: int | None =
             saved["switch_env_kwargs"] = given
             setattr(args, f.name, json.dumps(given))
             continue
-        if (f.name == "reward_switch_steps" and given is not None and given != old and global_step is not None
-                and global_step < min(given, old)):  # fmt: skip
+        if f.name == "reward_switch_steps" and given is not None and given != old and switch_ahead:
             print(f"moving the reward switch from step {old:,} to {given:,} (neither reached yet; recorded in "
                   "config.json)", flush=True)  # fmt: skip
             saved.setdefault("rescheduled", []).append({"at_step": global_step, "from": old, "to": given})
@@ -975,7 +975,8 @@ TRAIN_COLUMNS = [
     "update_seconds",
 ]  # fmt: skip
 EVAL_COLUMNS = ["global_step", "stage", "torque_limit", "max_jump_height", "first_jump_height", "max_foot_clearance",
-                "airtime", "num_jumps", "fell", "apex_tilt_deg", "yaw_drift_deg", "horizontal_drift_m", "checkpoint"]  # fmt: skip
+                "airtime", "num_jumps", "fell", "apex_tilt_deg", "yaw_drift_deg", "horizontal_drift_m",
+                "checkpoint"]  # fmt: skip
 WALL_CLOCK_COLUMNS = {"wall_time", "sps", "rollout_sps", "update_seconds"}
 
 
