@@ -109,7 +109,9 @@ class Args:
     learning_rate: float = 3e-4
     """Adam learning rate at the start"""
     anneal_lr: bool = True
-    """anneal the learning rate linearly to 0 over the run"""
+    """anneal the learning rate linearly over the run, from --learning-rate to --anneal-lr-to times it"""
+    anneal_lr_to: float = 0.0
+    """the fraction of --learning-rate the anneal ends at (0: at 0; 1: no anneal)"""
     gamma: float = 0.995
     """discount factor"""
     gae_lambda: float = 0.95
@@ -309,6 +311,8 @@ def check_args(args: Args) -> dict[str, Any]:
     for name in ("num_envs", "num_steps", "num_minibatches", "update_epochs", "save_every"):
         if getattr(args, name) <= 0:
             raise UsageError(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
+    if not (math.isfinite(args.anneal_lr_to) and 0.0 <= args.anneal_lr_to <= 1.0):
+        raise UsageError(f"--anneal-lr-to must be a fraction between 0 and 1, got {args.anneal_lr_to}")
     if args.cpus < 0:
         raise UsageError(f"--cpus must be >= 0 (0: detect), got {args.cpus}")
     if args.update_threads <= 0:
@@ -407,12 +411,13 @@ RUN_ONLY_FLAGS = (
 
 # The learning settings (what the policy learns with, beside the experiment and the env): config.json
 # keeps them under "ppo" too, so that tools compare runs without a hand-kept list of flags.
-PPO_SETTINGS = ("num_envs", "num_steps", "learning_rate", "anneal_lr", "gamma", "gae_lambda", "num_minibatches",
-                "update_epochs", "norm_adv", "clip_coef", "clip_vloss", "ent_coef", "vf_coef", "max_grad_norm",
-                "target_kl", "hidden", "init_log_std", "init_action", "norm_reward", "exploration",
+PPO_SETTINGS = ("num_envs", "num_steps", "learning_rate", "anneal_lr", "anneal_lr_to", "gamma", "gae_lambda",
+                "num_minibatches", "update_epochs", "norm_adv", "clip_coef", "clip_vloss", "ent_coef", "vf_coef",
+                "max_grad_norm", "target_kl", "hidden", "init_log_std", "init_action", "norm_reward", "exploration",
                 "eval_seconds")  # fmt: skip
 # What a run saved before a setting existed ran with: a resumed old run keeps it (not today's default).
-SETTINGS_BEFORE_THEY_EXISTED = {"exploration": "independent", "switch_env_kwargs": "{}", "init_from": None}
+SETTINGS_BEFORE_THEY_EXISTED = {"anneal_lr_to": 0.0, "exploration": "independent", "switch_env_kwargs": "{}",
+                                "init_from": None}
 
 
 def resume_settings(args: Args, saved: dict[str, Any], global_step: int | None = None) -> None:
@@ -1342,7 +1347,9 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
     try:
         for iteration in range(first_iteration, args.num_iterations + 1):
             if args.anneal_lr:
-                optimizer.param_groups[0]["lr"] = (1.0 - (iteration - 1) / args.num_iterations) * args.learning_rate
+                left = 1.0 - (iteration - 1) / args.num_iterations  # the share of the run still ahead
+                share = args.anneal_lr_to + (1.0 - args.anneal_lr_to) * left
+                optimizer.param_groups[0]["lr"] = share * args.learning_rate
             rollout_start = time.time()
             actor = agent.rollout_actor()  # the policy of this rollout: a = mean + noise
             noise = agent.actor_logstd.detach().exp().numpy()[0] * torch.randn((n, E, act_dim)).numpy()
