@@ -175,12 +175,13 @@ def test_a_run_saved_before_a_setting_existed_resumes_without_it(tmp_path):
                                        exploration="independent", switch_env_kwargs="{}"))  # fmt: skip
     ckpt_path = run_dir / "checkpoints" / "ckpt_000000512.pt"
     ckpt = torch.load(ckpt_path, weights_only=True)
-    for name in ("exploration", "switch_env_kwargs", "init_from"):
+    for name in ("exploration", "switch_env_kwargs", "init_from", "anneal_lr_to"):
         del ckpt["config"][name]
     torch.save(ckpt, ckpt_path)
     args = tiny_args(tmp_path, legs=2, total_timesteps=1024, save_every=512, resume=True)
     ppo_jump.resume_settings(args, dict(ckpt["config"]))
-    assert (args.exploration, args.switch_env_kwargs, args.init_from) == ("independent", "{}", None)
+    saved = (args.exploration, args.switch_env_kwargs, args.init_from, args.anneal_lr_to)
+    assert saved == ("independent", "{}", None, 0)
     ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=1024, save_every=512, resume=True))
     config = json.loads((run_dir / "config.json").read_text())
     assert "exploration" not in config and len(config["resumed"]) == 1
@@ -352,6 +353,7 @@ def test_existing_run_is_not_overwritten(tmp_path):
         (["--env-kwargs", '{"legs": 2}'], "unknown argument"),
         (["--eval-seconds", "nan"], "--eval-seconds must be a finite number"),
         (["--seed", "-1"], "--seed must be >= 0"),
+        (["--anneal-lr-to", "1.5"], "--anneal-lr-to must be a fraction between 0 and 1"),
         (["--init-action", "crouch"], "--init-action must be one of auto, zero, standing"),
         (["--exploration", "mirror"], "--exploration mirror needs two legs"),
         (["--legs", "2", "--exploration", "wild"], "--exploration must be one of auto, independent, mirror"),
@@ -452,6 +454,14 @@ def test_ppo_learns_to_copy_its_observation(tmp_path):
     xs = np.random.default_rng(0).uniform(-1, 1, (200, 2)).astype(np.float32)
     mse = float(np.mean([(act(x) - x) ** 2 for x in xs]))
     assert mse < 0.02, f"PPO did not learn the identity (mse {mse:.3f}; doing nothing scores 0.33)"
+
+
+def test_learning_rate_anneals_to_its_floor(tmp_path):
+    run_dir = ppo_jump.train(tiny_args(tmp_path, total_timesteps=2048, save_every=10**6, learning_rate=1e-3,
+                                       anneal_lr_to=0.5))  # fmt: skip
+    lrs = [float(r["learning_rate"]) for r in rows(run_dir / "train.csv")]
+    # 4 iterations of 512 steps; iteration i has 1 - (i - 1) / 4 of the run ahead of it
+    assert lrs == pytest.approx([1e-3, 0.875e-3, 0.75e-3, 0.625e-3])
 
 
 def test_time_limit_is_bootstrapped(tmp_path):
