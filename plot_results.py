@@ -301,8 +301,12 @@ def group_runs(runs: Iterable[Run]) -> dict[Experiment, list[Run]]:
         rivals = [dict(st) for (b, st) in by_settings if b == base]
         mine = dict(settings)
         differ = sorted(k for k in set().union(*rivals) if len({r.get(k) for r in rivals}) > 1)
-        variant = ", ".join(f"{k}={mine.get(k, '-')}" for k in differ)
-        groups[base._replace(variant=variant)] = members
+        parts = [f"{k}={mine.get(k, '-')}" for k in differ]
+        # the same limits with another stage-1 length (e.g. the paper's 10M + 20M beside a 3M + 7M run)
+        if len({b.curriculum_steps for (b, _) in by_settings if b._replace(curriculum_steps=0)
+                == base._replace(curriculum_steps=0)}) > 1 and base.is_curriculum:
+            parts.insert(0, f"stage 1 {base.curriculum_steps / 1e6:g}M")
+        groups[base._replace(variant=", ".join(parts))] = members
     return dict(sorted(groups.items(), key=lambda item: (item[0].legs, item[0].sort_key())))
 
 

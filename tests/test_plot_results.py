@@ -383,6 +383,15 @@ def test_runs_with_other_settings_are_other_experiments(tmp_path: Path) -> None:
     assert sizes == [("100 Nm [gamma=0.99, p_fall=-]", 2), ("100 Nm [gamma=0.995, p_fall=200]", 1)]
 
 
+def test_same_limits_with_another_stage_length_get_their_own_label(tmp_path: Path) -> None:
+    for name, steps in (("a", 3 * M), ("b", 3 * M), ("c", 10 * M)):
+        write_run(tmp_path / name, t_e=100.0, t_a=50.0, curriculum_steps=steps, seed=ord(name))
+    groups = pr.group_runs(pr.load_runs(tmp_path))
+    labels = sorted((e.label, len(runs)) for e, runs in groups.items())
+    assert labels == [("100→50 Nm (curriculum) [stage 1 10M]", 1), ("100→50 Nm (curriculum) [stage 1 3M]", 2)]
+    assert len(set(pr.experiment_colors(groups).values())) == 2
+
+
 # ---------------------------------------------------------------------------------------------
 # The Markdown table
 # ---------------------------------------------------------------------------------------------
