@@ -132,6 +132,7 @@ _ARG_RULES = {
     "friction": (lambda v: _finite(v) and v > 0, "a finite number > 0"),
     "mass_scale": (lambda v: _finite(v) and v > 0, "a finite factor > 0"),
     "obs_noise": (lambda v: _finite(v) and v >= 0, "a finite standard deviation >= 0"),
+    "randomize_dynamics": (lambda v: _finite(v) and 0 <= v < 1, "a finite fraction in [0, 1)"),
     "normalize_torque_obs": (lambda v: isinstance(v, (bool, np.bool_)), "True or False"),
     "render_size": (lambda v: isinstance(v, (tuple, list)) and len(v) == 2 and all(_int(x) and x > 0 for x in v),
                     "2 ints > 0 (width, height) [px]"),
@@ -182,7 +183,7 @@ def resolved_config(args: dict[str, Any]) -> dict[str, Any]:
 ENV_ARGS = tuple(_ARG_RULES)
 
 # Start options that belong to training only: a jump test (evaluate.py) starts every robot standing.
-TEST_START = {"reset_drop_height": 0.0}
+TEST_START = {"reset_drop_height": 0.0, "randomize_dynamics": 0.0}
 
 
 class RangerJumpEnv(gym.Env):
@@ -314,6 +315,9 @@ class RangerJumpEnv(gym.Env):
     | friction | 1.0 | lateral friction of ground and robot links (PyBullet multiplies the two: 1.0) |
     | mass_scale | 1.0 | factor on every link's mass and inertia (rotor inertia excluded) |
     | obs_noise | 0.0 | std of Gaussian noise added to every observation value, in its own unit |
+    | randomize_dynamics | 0.0 | training only: each episode scales the ground's friction, every link's mass and |
+    |                    |     | inertia (rotor inertia included) and the motors' strength by factors drawn from |
+    |                    |     | U(1 - this, 1 + this), one each; 0: no draw (jump tests always run at 0) |
     | normalize_torque_obs | True | a_t of eq. (2) as shares of T_max (the policy then sees the same inputs |
     |                      |      | after a curriculum switch); False: in N·m |
     | render_size | (480, 360) | width, height of "rgb_array" images [px] |
@@ -353,6 +357,7 @@ class RangerJumpEnv(gym.Env):
         friction: float = 1.0,
         mass_scale: float = 1.0,
         obs_noise: float = 0.0,
+        randomize_dynamics: float = 0.0,
         normalize_torque_obs: bool = True,
         render_size: tuple[int, int] = (480, 360),
     ) -> None:
@@ -390,6 +395,8 @@ class RangerJumpEnv(gym.Env):
 
         self._connect(physics_hz, solver_iterations)
         self._load_robot(friction, max_joint_velocity, rotor_inertia, mass_scale)
+        self.randomize_dynamics = float(randomize_dynamics)
+        self._nominal = self._nominal_dynamics(friction) if self.randomize_dynamics > 0 else None
         self._init_pose = self._pose_vector(init_pose_deg)
         self._place_standing()
 
@@ -482,6 +489,25 @@ class RangerJumpEnv(gym.Env):
                 diag = [d + rotor_inertia[k] * abs(a) for d, a in zip(inertia, axis)]
                 pb.changeDynamics(self._robot, j, localInertiaDiagonal=diag, **c)
 
+    def _nominal_dynamics(self, friction: float) -> dict[str, Any]:
+        """What randomize_dynamics scales: the ground's friction, each link's mass and inertia, the motors."""
+        c = self._c
+        links = []
+        for link in [-1, *range(pb.getNumJoints(self._robot, **c))]:
+            mass, _, inertia = pb.getDynamicsInfo(self._robot, link, **c)[:3]
+            if mass > 0:
+                links.append((link, mass, tuple(inertia)))
+        return {"friction": float(friction), "links": links, "motor_strength": self.motor_strength}
+
+    def _draw_dynamics(self) -> None:
+        """Scale the nominal dynamics by one factor each from U(1 - r, 1 + r), r = randomize_dynamics."""
+        c, nominal = self._c, self._nominal
+        friction, mass, motor = self.np_random.uniform(1.0 - self.randomize_dynamics, 1.0 + self.randomize_dynamics, 3)
+        pb.changeDynamics(self._plane, -1, lateralFriction=nominal["friction"] * friction, **c)
+        for link, m, inertia in nominal["links"]:
+            pb.changeDynamics(self._robot, link, mass=m * mass, localInertiaDiagonal=[x * mass for x in inertia], **c)
+        self.motor_strength = nominal["motor_strength"] * motor
+
     def _pose_vector(self, init_pose_deg: tuple[float, float, float]) -> np.ndarray:
         hfe, kfe, apd = np.radians(init_pose_deg)
         pose = [hfe, kfe, apd] if self.legs == 1 else [0.0, hfe, kfe, apd] * 2
@@ -547,6 +573,8 @@ class RangerJumpEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         pb.restoreState(self._standing_state, **self._c)
+        if self._nominal is not None:  # training only (no draw at 0): other dynamics each episode
+            self._draw_dynamics()
         noise = self.np_random.uniform(-self.reset_noise, self.reset_noise, len(self._joints))
         self._set_joints(np.clip(self._init_pose + noise, self.joint_lower, self.joint_upper))
         self._rest_on_ground()
