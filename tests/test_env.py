@@ -439,6 +439,7 @@ def test_reset_restores_the_same_start():
         ({"obs_noise": -0.1}, "obs_noise must be"),
         ({"solver_iterations": 2.5}, "solver_iterations must be"),
         ({"reset_drop_height": 2.0}, r"reset_drop_height must be a finite number in \[0, 1\]"),
+        ({"randomize_dynamics": 1.0}, r"randomize_dynamics must be a finite fraction in \[0, 1\)"),
         ({"h_stimulus": "high"}, "h_stimulus must be None"),
     ],
 )
@@ -477,6 +478,28 @@ def test_friction_reads_back_from_pybullet():
         assert pb.getDynamicsInfo(env._robot, link, **c)[1] == pytest.approx(0.9), link
     assert pb.getDynamicsInfo(env._plane, -1, **c)[1] == pytest.approx(0.9)
     env.close()
+
+
+def test_randomize_dynamics_draws_new_dynamics_each_episode_and_nothing_at_0():
+    env = RangerJumpEnv(legs=2, randomize_dynamics=0.2)
+    c = {"physicsClientId": env._cid}
+    thigh = links_by_name(env)["left_thigh"]
+    drawn = []
+    for seed in range(4):
+        env.reset(seed=seed)
+        friction = pb.getDynamicsInfo(env._plane, -1, **c)[1]
+        mass = pb.getDynamicsInfo(env._robot, thigh, **c)[0] / TABLE1_MASS["thigh"]
+        drawn.append((friction, mass, env.motor_strength))
+    for factors in zip(*drawn):
+        assert all(0.8 <= f <= 1.2 for f in factors) and len(set(factors)) == 4  # in range, new each episode
+    env.reset(seed=0)
+    assert (pb.getDynamicsInfo(env._plane, -1, **c)[1], env.motor_strength) == (drawn[0][0], drawn[0][2])
+    env.close()
+    # at 0 (the default) nothing is drawn: the episode is the one without the argument
+    plain, zero = RangerJumpEnv(legs=2), RangerJumpEnv(legs=2, randomize_dynamics=0.0)
+    np.testing.assert_array_equal(plain.reset(seed=3)[0], zero.reset(seed=3)[0])
+    assert zero.motor_strength == 1.0 and pb.getDynamicsInfo(zero._plane, -1, physicsClientId=zero._cid)[1] == 1.0
+    plain.close(), zero.close()
 
 
 def test_feet_rest_on_the_ground_after_reset_noise():

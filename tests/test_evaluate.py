@@ -155,7 +155,8 @@ def test_jump_tests_start_standing_whatever_the_training_start() -> None:
     env = evaluate.RangerJumpEnv(legs=1)
     standing = evaluate.jump_test(still, 1, 50.0, 0.5, {"reset_drop_height": 0.0})
     dropped = evaluate.jump_test(still, 1, 50.0, 0.5, {"reset_drop_height": 0.5})
-    assert dropped == standing and standing["max_foot_clearance"] < 0.01
+    randomized = evaluate.jump_test(still, 1, 50.0, 0.5, {"reset_drop_height": 0.0, "randomize_dynamics": 0.5})
+    assert dropped == standing == randomized and standing["max_foot_clearance"] < 0.01
     env.close()
 
 
