@@ -59,7 +59,8 @@ class Args:
     env_kwargs: str = "{}"
     """JSON object of extra RangerJumpEnv keyword arguments (reward constants, gains, rates), e.g. '{"k_h": 50}'"""
     switch_env_kwargs: str = "auto"
-    """JSON object of reward constants (k_h, h_stimulus, h_penalty, v_max, yaw_max, spot_radius, k_a, p_fall)
+    """JSON object of reward constants (k_h, h_stimulus, h_penalty, v_max, yaw_max, spot_radius, drift_max, k_a,
+    p_fall)
     that change at --reward-switch-steps, in plain training too (so that a run without the curriculum is paid
     as one with it); "auto": the robot's own (two legs: {"v_max": 0.15, "yaw_max": 20, "spot_radius": 0.5},
     see SWITCH_DEFAULTS; one leg: none)"""

@@ -118,6 +118,7 @@ _ARG_RULES = {
     "k_a": (lambda v: _finite(v) and v >= 0, "a finite number >= 0"),
     "yaw_max": (lambda v: v is None or (_finite(v) and 0 < v <= 180), "None (no gate) or a number in (0, 180] [deg]"),
     "spot_radius": (lambda v: v is None or (_finite(v) and v > 0), "None (no gate) or a finite number > 0 [m]"),
+    "drift_max": (lambda v: v is None or (_finite(v) and v > 0), "None (no gate) or a finite number > 0 [m/s]"),
     "p_fall": (lambda v: v is None or (_finite(v) and v >= 0), "None (the robot's default) or a finite number >= 0"),
     "h_min": (lambda v: _finite(v) and v < 0, "a finite number < 0 [m]"),
     "h_kmin": (lambda v: _finite(v) and v >= 0, "a finite number >= 0 [m]"),
@@ -166,7 +167,12 @@ ROBOT_DEFAULTS = {1: {"h_stimulus": 0.05, "p_fall": 100.0}, 2: {"h_stimulus": -0
 
 # The reward constants, which may change between two steps (set_reward_args): a reward that tightens at
 # a curriculum switch (ppo_jump.py --switch-env-kwargs).
-REWARD_ARGS = ("k_h", "h_stimulus", "h_penalty", "v_max", "yaw_max", "spot_radius", "k_a", "p_fall")
+REWARD_ARGS = ("k_h", "h_stimulus", "h_penalty", "v_max", "yaw_max", "spot_radius", "drift_max", "k_a", "p_fall")
+
+# The drift gate's average: an exponential average of the pelvis' horizontal velocity with this time
+# constant, about three hops, so that the velocity swings within a hop average out and a steady drift of
+# a few cm per hop does not.
+DRIFT_SECONDS = 2.0
 
 
 def resolved_config(args: dict[str, Any]) -> dict[str, Any]:
@@ -251,7 +257,10 @@ class RangerJumpEnv(gym.Env):
       h < h_penalty, else 0; paid only while both horizontal pelvis velocities are within
       (-v_max, v_max), and (only if set; the paper has neither gate) while |theta_d| < yaw_max
       and while the pelvis is less than `spot_radius` from where the episode started (a jump in
-      place; the policy does not observe that position, only its velocities). (The paper writes
+      place; the policy does not observe that position, only its velocities), and while its
+      average horizontal velocity over about the last DRIFT_SECONDS (an exponential average) is
+      slower than `drift_max`: a steady drift, which the v_max gate lets through as long as each
+      instant is slow enough. (The paper writes
       K_h twice, in eqs. (4) and (9); we apply it once.)
     - `set_reward_args(**changes)` changes these constants (`REWARD_ARGS`) between two steps.
     - `r_angular = -k_a (|w_x| + |w_y| + |w_z|)`, pelvis angular velocity.
@@ -295,6 +304,9 @@ class RangerJumpEnv(gym.Env):
     |         |      | reward"); None: no gate, the paper's reward |
     | spot_radius | None | spot gate: r_height is withheld while the pelvis is this far [m] or more from |
     |             |      | its start (horizontally); None: no gate, the paper's reward |
+    | drift_max | None | drift gate: r_height is withheld while the pelvis' horizontal velocity, averaged |
+    |           |      | exponentially over DRIFT_SECONDS (from 0 at reset), is this fast [m/s] or faster; |
+    |           |      | None: no gate, the paper's reward |
     | k_a | 0.05 | pelvis angular-velocity penalty gain K_a [1/(rad/s)] |
     | p_fall | None | fall penalty P_fall; None: 100 (one leg), 300 (two legs), see `ROBOT_DEFAULTS` |
     | h_min | -0.60 | fall when h drops below this [m]: the pelvis top (0.97 m standing) is then 0.37 m |
@@ -342,6 +354,7 @@ class RangerJumpEnv(gym.Env):
         v_max: float = 1.0,
         yaw_max: float | None = None,
         spot_radius: float | None = None,
+        drift_max: float | None = None,
         k_a: float = 0.05,
         p_fall: float | None = None,
         h_min: float = -0.60,
@@ -376,6 +389,8 @@ class RangerJumpEnv(gym.Env):
         self.yaw_max = yaw_max
         self.spot_radius = spot_radius
         self._spot = (0.0, 0.0)  # where the pelvis started this episode (x, y), world
+        self.drift_max = drift_max
+        self._drift = [0.0, 0.0]  # the drift gate's average of the horizontal pelvis velocity [m/s]
         self.k_a = k_a
         self.p_fall = self.config["p_fall"]
         self.h_min = h_min
@@ -585,6 +600,7 @@ class RangerJumpEnv(gym.Env):
         self._steps = 0
         obs, info = self._observe()
         self._spot = tuple(info["pelvis_position"][:2])
+        self._drift = [0.0, 0.0]
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -735,26 +751,35 @@ class RangerJumpEnv(gym.Env):
 
     def _reward(self, info: dict[str, Any], fell: bool) -> tuple[float, dict[str, float]]:
         """eq. (3): r = r_height + r_angular + r_fall; the terms, named as in REWARD_TERMS, go into info."""
-        v, away = info["pelvis_velocity"], 0.0
+        v, away, drift = info["pelvis_velocity"], 0.0, 0.0
         if self.spot_radius is not None:  # only then: this runs at every step
             x, y = info["pelvis_position"][:2]
             away = math.hypot(x - self._spot[0], y - self._spot[1])
+        if self.drift_max is not None:
+            a, d = self.control_dt / DRIFT_SECONDS, self._drift
+            d[0] += a * (v[0] - d[0])
+            d[1] += a * (v[1] - d[1])
+            drift = math.hypot(d[0], d[1])
         terms = {
-            "reward_height": self._reward_height(info["jump_height"], v[0], v[1], info["yaw"], away),
+            "reward_height": self._reward_height(info["jump_height"], v[0], v[1], info["yaw"], away, drift),
             "reward_angular": self._reward_angular(info["pelvis_angular_velocity"]),
             "reward_fall": self._reward_fall(fell),
         }
         return sum(terms.values()), terms
 
-    def _reward_height(self, h: float, vx: float, vy: float, yaw: float = 0.0, away: float = 0.0) -> float:
+    def _reward_height(self, h: float, vx: float, vy: float, yaw: float = 0.0, away: float = 0.0,
+                       drift: float = 0.0) -> float:  # fmt: skip
         """eqs. (4), (9): cubic reward above H_stimulus, cubic penalty below H_penalty; withheld while the
         pelvis moves horizontally faster than v_max, or (if set) faces more than yaw_max [deg] away from d,
-        or is `away` spot_radius [m] or more from where the episode started."""
+        or is `away` spot_radius [m] or more from where the episode started, or its averaged horizontal
+        velocity `drift` is drift_max [m/s] or more."""
         if abs(vx) >= self.v_max or abs(vy) >= self.v_max:
             return 0.0
         if self.yaw_max is not None and abs(yaw) >= math.radians(self.yaw_max):
             return 0.0
         if self.spot_radius is not None and away >= self.spot_radius:
+            return 0.0
+        if self.drift_max is not None and drift >= self.drift_max:
             return 0.0
         if h > self.h_stimulus:
             return self.k_h * (h - self.h_stimulus) ** 3
