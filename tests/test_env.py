@@ -292,6 +292,26 @@ def test_spot_gate_measures_from_where_the_episode_started():
     env.close()
 
 
+def test_drift_gate_withholds_a_steady_drift_not_a_sway():
+    env = RangerJumpEnv(legs=2, k_h=10.0, v_max=1.0, drift_max=0.05)
+    env.reset(seed=0)
+    info = {"jump_height": 0.3, "yaw": 0.0, "pelvis_angular_velocity": (0.0, 0.0, 0.0)}
+
+    def paid(vx: float) -> bool:
+        return env._reward({**info, "pelvis_velocity": (vx, 0.0, 0.0)}, False)[1]["reward_height"] > 0
+
+    # a sway of +-0.3 m/s within each 0.6-s hop averages out: paid at every step of 10 s
+    sway = [0.3 * math.sin(2 * math.pi * k * env.control_dt / 0.6) for k in range(500)]
+    assert all(paid(v) for v in sway)
+    # a steady 0.08 m/s is paid until its 2-s average reaches 0.05 m/s (about 2 s), then never
+    steady = [paid(0.08) for _ in range(500)]
+    first_withheld = steady.index(False)
+    assert 80 <= first_withheld <= 120 and not any(steady[first_withheld:])
+    env.reset(seed=0)  # the average starts again from 0
+    assert paid(0.08)
+    env.close()
+
+
 def test_reward_constants_change_between_steps():
     env = RangerJumpEnv(legs=2)
     env.reset(seed=0)
