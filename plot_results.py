@@ -296,15 +296,17 @@ def group_runs(runs: Iterable[Run]) -> dict[Experiment, list[Run]]:
     by_settings: dict[tuple[Experiment, tuple], list[Run]] = {}
     for run in runs:
         by_settings.setdefault((run.experiment, run.settings), []).append(run)
+    # the stage-1 lengths run with the same limits (e.g. the paper's 10M + 20M beside a 3M + 7M run)
+    stage_lengths: dict[Experiment, set[int]] = {}
+    for base, _ in by_settings:
+        stage_lengths.setdefault(base._replace(curriculum_steps=0), set()).add(base.curriculum_steps)
     groups: dict[Experiment, list[Run]] = {}
     for (base, settings), members in by_settings.items():
         rivals = [dict(st) for (b, st) in by_settings if b == base]
         mine = dict(settings)
         differ = sorted(k for k in set().union(*rivals) if len({r.get(k) for r in rivals}) > 1)
         parts = [f"{k}={mine.get(k, '-')}" for k in differ]
-        # the same limits with another stage-1 length (e.g. the paper's 10M + 20M beside a 3M + 7M run)
-        if len({b.curriculum_steps for (b, _) in by_settings if b._replace(curriculum_steps=0)
-                == base._replace(curriculum_steps=0)}) > 1 and base.is_curriculum:
+        if base.is_curriculum and len(stage_lengths[base._replace(curriculum_steps=0)]) > 1:
             parts.insert(0, f"stage 1 {base.curriculum_steps / 1e6:g}M")
         groups[base._replace(variant=", ".join(parts))] = members
     return dict(sorted(groups.items(), key=lambda item: (item[0].legs, item[0].sort_key())))

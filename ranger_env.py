@@ -260,8 +260,7 @@ class RangerJumpEnv(gym.Env):
       place; the policy does not observe that position, only its velocities), and while its
       average horizontal velocity over about the last DRIFT_SECONDS (an exponential average) is
       slower than `drift_max`: a steady drift, which the v_max gate lets through as long as each
-      instant is slow enough. (The paper writes
-      K_h twice, in eqs. (4) and (9); we apply it once.)
+      instant is slow enough. (The paper writes K_h twice, in eqs. (4) and (9); we apply it once.)
     - `set_reward_args(**changes)` changes these constants (`REWARD_ARGS`) between two steps.
     - `r_angular = -k_a (|w_x| + |w_y| + |w_z|)`, pelvis angular velocity.
     - `r_fall = -p_fall` when the robot falls (see Episode End).

@@ -519,7 +519,8 @@ def test_randomize_dynamics_draws_new_dynamics_each_episode_and_nothing_at_0():
     plain, zero = RangerJumpEnv(legs=2), RangerJumpEnv(legs=2, randomize_dynamics=0.0)
     np.testing.assert_array_equal(plain.reset(seed=3)[0], zero.reset(seed=3)[0])
     assert zero.motor_strength == 1.0 and pb.getDynamicsInfo(zero._plane, -1, physicsClientId=zero._cid)[1] == 1.0
-    plain.close(), zero.close()
+    plain.close()
+    zero.close()
 
 
 def test_feet_rest_on_the_ground_after_reset_noise():
