@@ -2,6 +2,7 @@
 
     python bound.py optimise --legs 1 --torque-limit 100            # 3 restarts -> runs/bounds/
     python bound.py optimise --legs 2 --torque-limit 50 --restarts 3 --max-evals 1500
+    python bound.py optimise --legs 1 --torque-limit 100 --restarts 0 --start-from A.pt B.pt C.pt --more
     python bound.py replay results/bounds/bound_1leg_100.json [--gif jump.gif]
     python bound.py summary results/bounds                           # the table of every limit
 
@@ -9,9 +10,17 @@ A jump is a crouch, a push and a landing, written as joint targets and torque sh
 env's own action interface (eq. (7)), so eq. (8), the motor model and every other setting of
 RangerJumpEnv hold exactly as for a policy. CMA-ES searches the 17 numbers of `JUMP_PARAMETERS`
 (in [0, 1], mapped onto the ranges there) for the highest apex of the first flight that lands
-without a fall within `WINDOW_SECONDS`, from reset seed 0. Several restarts from random starts
-that agree say that the optimum is not a lucky one; the best of them is "the bound": not a
-physical upper limit, but the highest open-loop jump we can find, the yardstick of a learned one.
+without a fall within `WINDOW_SECONDS`, from reset seed 0.
+
+That crouch cannot express the jump PPO finds, a drop jump: the knee goes limp for a fifth of a
+second of free fall, then the leg pushes at full extension. So a restart may also start from a
+trained policy (`--start-from CKPT`): the actions its first jump takes from reset seed 0, replayed
+open-loop (the simulation is deterministic, so they repeat that jump exactly), which CMA-ES then
+changes by `SEQUENCE_KNOTS` piecewise-linear offsets per action over the first `SEQUENCE_SECONDS`.
+Such a restart never scores below the policy's own first jump (its first evaluation). Several
+restarts that agree (from random starts, or from the policies of different training seeds) say
+that the optimum is not a lucky one; the best of them is "the bound": not a physical upper limit,
+but the highest open-loop jump we can find, the yardstick of a learned one.
 
 The best trajectory of each limit is saved as JSON (with its env settings, the optimiser's
 budget and its convergence curve) and replays, and films, like a checkpoint: evaluate.py's
@@ -60,6 +69,12 @@ SCRIPTED_PARAMS = {
 WINDOW_SECONDS = 2.5  # the jump must have landed, and not fallen, by then
 AGREEMENT = 0.03  # a good bound: at least 3 restarts within this fraction of the best
 FALL_PENALTY = 1.0  # m: a jump that falls, or has not landed, scores its apex minus this
+# A restart from a policy: CMA-ES offsets its actions by this many hat functions per action, evenly
+# spaced over the first SEQUENCE_SECONDS (the jump and its landing; afterwards the policy's actions
+# stay as they were), starting from steps of SEQUENCE_SIGMA (actions are in [-1, 1]).
+SEQUENCE_KNOTS = 8
+SEQUENCE_SECONDS = 1.5
+SEQUENCE_SIGMA = 0.1
 
 
 def decode(x: np.ndarray) -> dict[str, float]:
@@ -103,15 +118,46 @@ class OpenLoopJump:
         return a
 
 
-def evaluate_jump(p: dict[str, float], legs: int, torque_limit: float, env_config: dict[str, Any],
+class SequenceJump:
+    """A jump as a list of actions, one per control step (the last one held), as a policy for
+    evaluate.rollout."""
+
+    def __init__(self, actions: Any) -> None:
+        self.actions, self.k = np.asarray(actions, dtype=np.float64), 0
+
+    def reset(self) -> None:
+        self.k = 0
+
+    def __call__(self, _obs: np.ndarray) -> np.ndarray:
+        a = self.actions[min(self.k, len(self.actions) - 1)]
+        self.k += 1
+        return a
+
+
+def jump_policy(env: RangerJumpEnv, jump: dict[str, float] | Any) -> OpenLoopJump | SequenceJump:
+    """The open-loop policy of a jump: named crouch parameters (a dict) or a sequence of actions."""
+    return OpenLoopJump(env, jump) if isinstance(jump, dict) else SequenceJump(jump)
+
+
+def saved_jump(data: dict[str, Any]) -> dict[str, float] | list:
+    """The jump of a bound file: its crouch parameters, or its actions (a restart from a policy)."""
+    return data["actions"] if data.get("actions") is not None else data["params"]
+
+
+def window_steps(env: RangerJumpEnv) -> int:
+    return int(round(WINDOW_SECONDS / env.control_dt))
+
+
+def evaluate_jump(jump: dict[str, float] | Any, legs: int, torque_limit: float, env_config: dict[str, Any],
                   seed: int = 0) -> dict[str, float]:  # fmt: skip
-    """Apex of the first flight [m], whether it landed without a fall within the window, and the score."""
+    """Apex of the first flight that rises above the start [m] (a drop into a crouch with the feet off
+    the ground is not a jump), whether it landed without a fall within the window, and the score."""
     from evaluate import find_flights, rollout
 
     env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_config)
-    trace = rollout(env, OpenLoopJump(env, p), int(round(WINDOW_SECONDS / env.control_dt)), seed)
+    trace = rollout(env, jump_policy(env, jump), window_steps(env), seed)
     env.close()
-    flights = find_flights(trace)
+    flights = [(a, b) for a, b in find_flights(trace) if trace.heights[a:b].max() > 0]
     if flights:
         takeoff, landing = flights[0]
         apex = float(trace.heights[takeoff:landing].max())
@@ -124,24 +170,90 @@ def evaluate_jump(p: dict[str, float], legs: int, torque_limit: float, env_confi
 def optimise(legs: int, torque_limit: float, env_config: dict[str, Any], seed: int, max_evals: int,
              popsize: int | None = None, log=None) -> dict[str, Any]:  # fmt: skip
     """One CMA-ES run from a random start; returns its best jump and its convergence curve."""
+    x0 = np.random.default_rng(seed).uniform(0.2, 0.8, len(JUMP_PARAMETERS))
+    return _search(x0, 0.25, [0.0, 1.0], lambda x: decode(np.array(x)), lambda x, _jump: {"x": [float(v) for v in x]},
+                   legs, torque_limit, env_config, seed, max_evals, popsize, log)  # fmt: skip
+
+
+def policy_actions(checkpoint: str | Path, legs: int, torque_limit: float, env_config: dict[str, Any]) -> np.ndarray:
+    """The actions a trained policy takes from reset seed 0 in this env, one per control step of the
+    window (clipped to the action space, as the env clips them; after a fall, its last action held)."""
+    import ppo_jump
+    from evaluate import rollout
+
+    try:
+        act, cfg = ppo_jump.load_policy(Path(checkpoint))
+    except ppo_jump.UsageError as e:
+        raise UsageError(str(e)) from None
+    if cfg["legs"] != legs:
+        raise UsageError(f"--start-from {checkpoint} is a policy of the {cfg['legs']}-legged robot, "
+                         f"not of {legs} leg(s)")
+    env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_config)
+    taken: list[np.ndarray] = []
+
+    def recorded(obs: np.ndarray) -> np.ndarray:
+        taken.append(np.clip(np.asarray(act(obs), dtype=np.float64), -1.0, 1.0))  # as the env clips them
+        return taken[-1]
+
+    steps = window_steps(env)
+    rollout(env, recorded, steps, 0)
+    env.close()
+    return np.array(taken + [taken[-1]] * (steps - len(taken)))
+
+
+def sequence_basis(steps: int, control_dt: float) -> np.ndarray:
+    """(steps, SEQUENCE_KNOTS): hat functions of the knots evenly spaced over the first SEQUENCE_SECONDS."""
+    last = min(steps - 1, int(round(SEQUENCE_SECONDS / control_dt)))
+    knots = np.linspace(0.0, last, SEQUENCE_KNOTS)
+    k = np.arange(steps)[:, None]
+    return np.clip(1.0 - np.abs(k - knots[None, :]) / (knots[1] - knots[0]), 0.0, None) * (k <= last)
+
+
+def optimise_from(start: np.ndarray, legs: int, torque_limit: float, env_config: dict[str, Any], seed: int,
+                  max_evals: int, popsize: int | None = None, log=None) -> dict[str, Any]:  # fmt: skip
+    """One CMA-ES run from a sequence of actions (a policy's): its best jump and convergence curve."""
+    env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_config)
+    basis = sequence_basis(len(start), env.control_dt)
+    env.close()
+
+    def actions(x: Any) -> np.ndarray:
+        return np.clip(start + basis @ np.asarray(x).reshape(SEQUENCE_KNOTS, start.shape[1]), -1.0, 1.0)
+
+    return _search(np.zeros(SEQUENCE_KNOTS * start.shape[1]), SEQUENCE_SIGMA, None, actions,
+                   lambda _x, jump: {"actions": jump.tolist()}, legs, torque_limit, env_config, seed, max_evals,
+                   popsize, log, score_start=True)  # fmt: skip
+
+
+def _search(x0: np.ndarray, sigma: float, bounds: list[float] | None, jump_of, keep, legs: int, torque_limit: float,
+            env_config: dict[str, Any], seed: int, max_evals: int, popsize: int | None, log,
+            score_start: bool = False) -> dict[str, Any]:  # fmt: skip
+    """CMA-ES from x0; `jump_of(x)` is the jump (for evaluate_jump), `keep(x, jump)` what the best one saves.
+    `score_start`: x0 itself is the first evaluation, so the result is never below the start."""
     import cma
 
-    rng = np.random.default_rng(seed)
-    x0 = rng.uniform(0.2, 0.8, len(JUMP_PARAMETERS))
-    opts = {"bounds": [0.0, 1.0], "seed": seed + 1, "maxfevals": max_evals, "verbose": -9}
+    opts = {"seed": seed + 1, "maxfevals": max_evals - int(score_start), "verbose": -9}
+    if bounds:
+        opts["bounds"] = bounds
     if popsize:
         opts["popsize"] = popsize
-    es = cma.CMAEvolutionStrategy(x0.tolist(), 0.25, opts)
+    es = cma.CMAEvolutionStrategy(x0.tolist(), sigma, opts)
     best: dict[str, Any] = {"score": -math.inf}
     curve, evals, start = [], 0, time.time()
+    if score_start:
+        jump = jump_of(x0)
+        best = {**evaluate_jump(jump, legs, torque_limit, env_config), **keep(x0, jump)}
+        evals = 1
+        curve.append({"evaluations": 1, "best_apex": best["apex"] if best["landed"] else None,
+                      "best_score": best["score"]})  # fmt: skip
     while not es.stop():
         xs = es.ask()
-        results = [evaluate_jump(decode(np.array(x)), legs, torque_limit, env_config) for x in xs]
+        jumps = [jump_of(x) for x in xs]
+        results = [evaluate_jump(j, legs, torque_limit, env_config) for j in jumps]
         es.tell(xs, [-r["score"] for r in results])  # CMA-ES minimises
         evals += len(xs)
-        for x, r in zip(xs, results):
+        for x, j, r in zip(xs, jumps, results):
             if r["score"] > best["score"]:
-                best = {**r, "x": [float(v) for v in x]}
+                best = {**r, **keep(x, j)}
         curve.append({"evaluations": evals, "best_apex": best["apex"] if best["landed"] else None,
                       "best_score": best["score"]})  # fmt: skip
         if log:
@@ -152,9 +264,16 @@ def optimise(legs: int, torque_limit: float, env_config: dict[str, Any], seed: i
 
 
 def _restart(job: tuple) -> dict[str, Any]:
-    legs, torque_limit, env_config, seed, max_evals, popsize = job
-    return optimise(legs, torque_limit, env_config, seed, max_evals, popsize,
-                    log=lambda s: print(s, file=sys.stderr, flush=True))  # fmt: skip
+    legs, torque_limit, env_config, seed, max_evals, popsize, start = job
+    log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
+    if start is None:
+        return {**optimise(legs, torque_limit, env_config, seed, max_evals, popsize, log), "start": "random"}
+    actions = policy_actions(start, legs, torque_limit, env_config)
+    first = evaluate_jump(actions, legs, torque_limit, env_config)
+    log(f"restart {seed}: the first jump of {start}, replayed open-loop: {first['apex']:.3f} m "
+        f"({'landed' if first['landed'] else 'not landed'})")  # fmt: skip
+    run = optimise_from(actions, legs, torque_limit, env_config, seed, max_evals, popsize, log)
+    return {**run, "start": str(start), "start_apex": first["apex"], "start_landed": first["landed"]}
 
 
 # ============================================================================ files
@@ -168,7 +287,7 @@ def load_bound(path: str | Path) -> dict[str, Any]:
         raise UsageError(f"bound file {path} does not exist")
     try:
         data = json.loads(path.read_text())
-        _ = data["legs"], data["torque_limit"], data["env_config"], data["params"]
+        _ = data["legs"], data["torque_limit"], data["env_config"], saved_jump(data)
     except (json.JSONDecodeError, KeyError, TypeError) as e:
         raise UsageError(f"{path} is not a bound.py trajectory ({type(e).__name__}: {e})") from None
     return data
@@ -188,7 +307,11 @@ class OptimiseArgs:
     torque_limit: float = 100.0
     """T_max [N·m]"""
     restarts: int = 3
-    """independent CMA-ES runs from random starts (seeds 0 .. N-1, or after the file's with --more)"""
+    """independent CMA-ES runs from random starts of the crouch jump (seeds 0 .. N-1, or after the file's with
+    --more)"""
+    start_from: tuple[Path, ...] = ()
+    """checkpoints of trained policies of this robot: one more restart from each, from the actions of its
+    first jump (reset seed 0, at this torque limit), offset by CMA-ES over the first SEQUENCE_SECONDS"""
     max_evals: int = 1200
     """evaluations (simulated jumps) per restart"""
     popsize: int | None = None
@@ -233,10 +356,12 @@ def env_config_for(legs: int, torque_limit: float, env_kwargs: str) -> dict[str,
 
 
 def physics_of(env_config: dict[str, Any]) -> dict[str, Any]:
-    """The settings that move the robot: a jump's apex does not depend on the reward's constants."""
-    from ranger_env import REWARD_ARGS
+    """The settings that move the robot: a jump's apex does not depend on the reward's constants. An
+    argument the file predates is filled in with today's default (every argument was added with a
+    default that leaves the robot as it was)."""
+    from ranger_env import REWARD_ARGS, resolved_config
 
-    return {k: v for k, v in env_config.items() if k not in REWARD_ARGS}
+    return {k: v for k, v in resolved_config(env_config).items() if k not in REWARD_ARGS}
 
 
 def run_optimise(args: OptimiseArgs) -> int:
@@ -246,9 +371,14 @@ def run_optimise(args: OptimiseArgs) -> int:
         raise UsageError(f"--legs must be 1 or 2, got {args.legs}")
     if not (math.isfinite(args.torque_limit) and args.torque_limit > 0):
         raise UsageError(f"--torque-limit must be > 0 N·m, got {args.torque_limit}")
-    for name in ("restarts", "max_evals", "jobs"):
+    for name in ("max_evals", "jobs"):
         if getattr(args, name) < 1:
             raise UsageError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if args.restarts < 0 or args.restarts + len(args.start_from) < 1:
+        raise UsageError(f"--restarts must be >= 0, and >= 1 without --start-from, got {args.restarts}")
+    for ckpt in args.start_from:
+        if not Path(ckpt).is_file():
+            raise UsageError(f"--start-from: checkpoint {ckpt} does not exist")
     env_config = env_config_for(args.legs, args.torque_limit, args.env_kwargs)
     commit = ppo_jump.git_commit()  # the code that runs, not the one there at the end
     path = bound_path(args.out_dir, args.legs, args.torque_limit)
@@ -264,15 +394,18 @@ def run_optimise(args: OptimiseArgs) -> int:
             previous["command"] = [previous["command"]]
     first = max((r["seed"] for r in previous["restarts"]), default=-1) + 1
     start = time.time()
-    jobs = [(args.legs, args.torque_limit, env_config, seed, args.max_evals, args.popsize)
-            for seed in range(first, first + args.restarts)]  # fmt: skip
+    starts = [None] * args.restarts + [str(c) for c in args.start_from]
+    jobs = [(args.legs, args.torque_limit, env_config, first + i, args.max_evals, args.popsize, start)
+            for i, start in enumerate(starts)]  # fmt: skip
     if args.jobs > 1:
-        with mp.get_context("spawn").Pool(min(args.jobs, args.restarts)) as pool:
+        with mp.get_context("spawn").Pool(min(args.jobs, len(jobs))) as pool:
             runs = pool.map(_restart, jobs)
     else:
         runs = [_restart(job) for job in jobs]
     records = previous["restarts"] + [
-        {"seed": r["seed"], "apex": r["best"]["apex"], "landed": r["best"]["landed"], "x": r["best"]["x"],
+        {"seed": r["seed"], "start": r["start"], "apex": r["best"]["apex"], "landed": r["best"]["landed"],
+         **{k: r["best"][k] for k in ("x", "actions") if k in r["best"]},
+         **{k: r[k] for k in ("start_apex", "start_landed") if k in r},
          "evaluations": r["evaluations"], "wall_seconds": r["wall_seconds"], "curve": r["curve"]}
         for r in runs
     ]  # fmt: skip
@@ -280,17 +413,18 @@ def run_optimise(args: OptimiseArgs) -> int:
     if not landed:
         print(f"no restart found a jump that lands without a fall ({len(records)} restarts)", file=sys.stderr)
         return 1
-    best = max((r for r in landed if "x" in r), key=lambda r: r["apex"])
+    best = max((r for r in landed if "x" in r or "actions" in r), key=lambda r: r["apex"])
     apexes = [r["apex"] for r in landed]
     spread = (max(apexes) - min(apexes)) / max(apexes)
     agree = sum(a >= (1 - AGREEMENT) * max(apexes) for a in apexes)  # restarts within 3 % of the best
-    p = decode(np.array(best["x"]))
+    p = decode(np.array(best["x"])) if "x" in best else None
+    jump = {"params": p, "x": best.get("x"), "actions": best.get("actions"), "start": best.get("start", "random")}
     scripted = evaluate_jump(SCRIPTED_PARAMS, args.legs, args.torque_limit, env_config)
-    again = replay({"legs": args.legs, "torque_limit": args.torque_limit, "env_config": env_config, "params": p})
+    again = replay({"legs": args.legs, "torque_limit": args.torque_limit, "env_config": env_config, **jump})
     data = {
-        "legs": args.legs, "torque_limit": args.torque_limit, "apex": best["apex"], "params": p,
+        "legs": args.legs, "torque_limit": args.torque_limit, "apex": best["apex"], **jump,
         "scripted_jump": scripted, "replay": again,
-        "x": best["x"], "env_config": env_config, "window_seconds": WINDOW_SECONDS, "restarts": records,
+        "env_config": env_config, "window_seconds": WINDOW_SECONDS, "restarts": records,
         "spread": spread, "restarts_within_3_percent": agree,
         "wall_seconds": round(previous["wall_seconds"] + time.time() - start, 1),
         "command": [*previous["command"], "python " + shlex.join(sys.argv)],
@@ -311,7 +445,7 @@ def run_optimise(args: OptimiseArgs) -> int:
 
 def replay(data: dict[str, Any], seeds: range = range(5)) -> dict[str, Any]:
     """The saved jump again: apex and landing from reset seeds `seeds`, and at finer solves from seed 0."""
-    legs, limit, cfg, p = data["legs"], data["torque_limit"], data["env_config"], data["params"]
+    legs, limit, cfg, p = data["legs"], data["torque_limit"], data["env_config"], saved_jump(data)
     out = {"seeds": {str(s): evaluate_jump(p, legs, limit, cfg, seed=s) for s in seeds}}
     finer = {"2x physics rate": {"physics_hz": 2 * cfg["physics_hz"]},
              "5x solver iterations": {"solver_iterations": 5 * cfg["solver_iterations"]}}  # fmt: skip
@@ -332,12 +466,17 @@ def run_replay(args: ReplayArgs) -> int:
 
         env = RangerJumpEnv(legs=data["legs"], torque_limit=data["torque_limit"], render_mode="rgb_array",
                             **data["env_config"])  # fmt: skip
-        trace = rollout(env, OpenLoopJump(env, data["params"]), int(WINDOW_SECONDS / env.control_dt), 0,
-                        render_all=True)  # fmt: skip
+        trace = rollout(env, jump_policy(env, saved_jump(data)), window_steps(env), 0, render_all=True)
         env.close()
         save_gif([trace.frames[k] for k in sorted(trace.frames)], trace.dt, args.gif)
         print(f"wrote {args.gif}")
     return 0
+
+
+def _start_label(restart: dict[str, Any]) -> str:
+    """" (from RUN)" for a restart from a policy (RUN: the run folder of its checkpoint); "" for a random one."""
+    start = restart.get("start", "random")
+    return "" if start == "random" else f" (from {Path(start).parent.parent.name or start})"
 
 
 def summary_lines(folder: Path) -> list[str]:
@@ -347,7 +486,8 @@ def summary_lines(folder: Path) -> list[str]:
     for path in sorted(Path(folder).glob("bound_*leg_*.json"), key=lambda p: (p.name.split("leg")[0], len(p.name),
                                                                               p.name)):  # fmt: skip
         d = load_bound(path)
-        restarts = ", ".join(f"{r['apex']:.3f}" + ("" if r["landed"] else " (fell)") for r in d["restarts"])
+        restarts = ", ".join(f"{r['apex']:.3f}" + ("" if r["landed"] else " (fell)") + _start_label(r)
+                             for r in d["restarts"])  # fmt: skip
         evals = sum(r["evaluations"] for r in d["restarts"])
         robot = "one leg" if d["legs"] == 1 else "two legs"
         rep = d.get("replay") or {}

@@ -528,7 +528,7 @@ def _policy(checkpoint: Path):
         env_config = dict(data["env_config"])
         mapping = RangerJumpEnv(legs=data["legs"], torque_limit=data["torque_limit"], **env_config)
         cfg = {"legs": data["legs"], "t_a": data["torque_limit"], "seed": 0}
-        return bound.OpenLoopJump(mapping, data["params"]), cfg, env_config
+        return bound.jump_policy(mapping, bound.saved_jump(data)), cfg, env_config
     try:
         act, cfg = ppo_jump.load_policy(checkpoint)
     except ppo_jump.UsageError as e:

@@ -57,13 +57,14 @@ class Args:
     seed: int = 1
     """seed of torch, numpy and the environments"""
     env_kwargs: str = "{}"
-    """JSON object of extra RangerJumpEnv keyword arguments (reward constants, gains, rates), e.g. '{"k_h": 50}'"""
+    """JSON object of extra RangerJumpEnv keyword arguments (reward constants, gains, rates), e.g. '{"k_h": 50}';
+    a new two-legged run adds {"randomize_dynamics": 0.15} unless it is given (see TRAIN_ENV_DEFAULTS)"""
     switch_env_kwargs: str = "auto"
     """JSON object of reward constants (k_h, h_stimulus, h_penalty, v_max, yaw_max, spot_radius, drift_max, k_a,
     p_fall)
     that change at --reward-switch-steps, in plain training too (so that a run without the curriculum is paid
-    as one with it); "auto": the robot's own (two legs: {"v_max": 0.15, "yaw_max": 20, "spot_radius": 0.5},
-    see SWITCH_DEFAULTS; one leg: none)"""
+    as one with it); "auto": the robot's own (two legs: {"v_max": 0.3, "yaw_max": 20, "spot_radius": 0.25,
+    "drift_max": 0.03}, see SWITCH_DEFAULTS; one leg: none)"""
     reward_switch_steps: int | None = None
     """the step from which --switch-env-kwargs hold; default: halfway through stage 2, i.e. --curriculum-steps
     plus half the rest (6.5M of 10M with --curriculum-steps 3000000), so that the robot has learned to jump
@@ -111,8 +112,9 @@ class Args:
     """Adam learning rate at the start"""
     anneal_lr: bool = True
     """anneal the learning rate linearly over the run, from --learning-rate to --anneal-lr-to times it"""
-    anneal_lr_to: float = 0.0
-    """the fraction of --learning-rate the anneal ends at (0: at 0; 1: no anneal)"""
+    anneal_lr_to: float | None = None
+    """the fraction of --learning-rate the anneal ends at (0: at 0; 1: no anneal); default: the robot's own,
+    0 for one leg, 0.333 for two (see ANNEAL_LR_TO)"""
     gamma: float = 0.995
     """discount factor"""
     gae_lambda: float = 0.95
@@ -234,12 +236,31 @@ def torque_limit_at(global_step: int, args: Args) -> tuple[int, float]:
 INIT_ACTIONS = ("auto", "zero", "standing")
 
 # --switch-env-kwargs auto: the reward each robot gets from --reward-switch-steps on. Two legs: once it has
-# learned to jump at T_A, the 3-D robot is paid only for jumps in place and facing ahead (a horizontal
-# speed under 0.15 m/s, within 20 degrees of d, within 0.5 m of its start): without these gates its jumps
-# drifted 2-10 m and turned by about 50 degrees in 30 s. From the start, a speed gate alone made it timid
-# (it learned to stand still before it jumped); at the torque switch itself the gates withheld almost all
-# of its height reward (the jumps learned at T_E do not pass them), so they come halfway through stage 2.
-SWITCH_DEFAULTS: dict[int, dict[str, Any]] = {1: {}, 2: {"v_max": 0.15, "yaw_max": 20.0, "spot_radius": 0.5}}
+# learned to jump at T_A, the 3-D robot is paid only for jumps in place and facing ahead: a pelvis speed
+# under 0.3 m/s, within 20 degrees of d, within 0.25 m of its start, and a pelvis velocity averaged over
+# 2 s (ranger_env.DRIFT_SECONDS) under 0.03 m/s. Without gates its jumps drifted 2-10 m and turned by
+# about 50 degrees in 30 s. The speed gate alone cannot stop a drift: the pelvis sways faster than any
+# speed that still pays a hop (in 86 % of its steps faster than 0.08 m/s) while it drifts by only
+# 0.02-0.04 m/s; the averaged gate sees the drift and not the sway. From the start, a speed gate made it
+# timid (it learned to stand still before it jumped); at the torque switch itself the gates withheld almost
+# all of its height reward (the jumps learned at T_E do not pass them), so they come halfway through stage 2.
+SWITCH_DEFAULTS: dict[int, dict[str, Any]] = {
+    1: {},
+    2: {"v_max": 0.3, "yaw_max": 20.0, "spot_radius": 0.25, "drift_max": 0.03},
+}
+
+# --anneal-lr-to default per robot. Two legs: the reward switch comes halfway through stage 2, and the
+# 3-D robot still has to learn to land its jumps after it. With the rate annealed to 0 (and the earlier,
+# looser gates), 34 % of its training episodes still ended in a fall at 10M steps; ending at a third of
+# the start rate (with a tighter speed gate), 7 %.
+ANNEAL_LR_TO = {1: 0.0, 2: 0.333}
+
+# What a new run adds to --env-kwargs (where not given) per robot: options of training, not of the robot.
+# Two legs: every episode scales the ground's friction, the links' masses and the motors' strength by up
+# to 15 % (RangerJumpEnv randomize_dynamics; jump tests never do), so that its landings cannot rest on one
+# exact set of dynamics. Fine-tuning the same policy for 1M steps at T_A without it, 4 of 5 jump tests
+# landed; with it, 5 of 5.
+TRAIN_ENV_DEFAULTS: dict[int, dict[str, Any]] = {1: {}, 2: {"randomize_dynamics": 0.15}}
 
 
 def resolved_exploration(legs: int, exploration: str) -> str:
@@ -248,6 +269,16 @@ def resolved_exploration(legs: int, exploration: str) -> str:
     if exploration != "auto":
         return exploration
     return "mirror" if legs == 2 else "independent"
+
+
+def resolved_anneal_lr_to(legs: int, anneal_lr_to: float | None) -> float:
+    return ANNEAL_LR_TO.get(legs, 0.0) if anneal_lr_to is None else anneal_lr_to
+
+
+def resolved_env_kwargs(legs: int, text: str) -> str:
+    """--env-kwargs of a new run with the robot's TRAIN_ENV_DEFAULTS added where not given (as JSON text)."""
+    given = parse_env_kwargs(text)
+    return json.dumps({**TRAIN_ENV_DEFAULTS.get(legs, {}), **given}) if TRAIN_ENV_DEFAULTS.get(legs) else text
 
 
 def resolved_switch_env_kwargs(legs: int, text: str) -> str:
@@ -312,7 +343,7 @@ def check_args(args: Args) -> dict[str, Any]:
     for name in ("num_envs", "num_steps", "num_minibatches", "update_epochs", "save_every"):
         if getattr(args, name) <= 0:
             raise UsageError(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
-    if not (math.isfinite(args.anneal_lr_to) and 0.0 <= args.anneal_lr_to <= 1.0):
+    if args.anneal_lr_to is not None and not (math.isfinite(args.anneal_lr_to) and 0.0 <= args.anneal_lr_to <= 1.0):
         raise UsageError(f"--anneal-lr-to must be a fraction between 0 and 1, got {args.anneal_lr_to}")
     if args.cpus < 0:
         raise UsageError(f"--cpus must be >= 0 (0: detect), got {args.cpus}")
@@ -1181,6 +1212,9 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
     args.exploration = resolved_exploration(args.legs, args.exploration)
     args.switch_env_kwargs = resolved_switch_env_kwargs(args.legs, args.switch_env_kwargs)
     args.reward_switch_steps = resolved_reward_switch_steps(args)
+    args.anneal_lr_to = resolved_anneal_lr_to(args.legs, args.anneal_lr_to)
+    if start_ckpt is None:  # a resumed run keeps the env kwargs it was made with
+        args.env_kwargs = resolved_env_kwargs(args.legs, args.env_kwargs)
     env_kwargs = check_args(args)
     switch = parse_switch_env_kwargs(args.switch_env_kwargs)
     init_ckpt = init_checkpoint(args) if start_ckpt is None and args.init_from is not None else None

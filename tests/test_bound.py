@@ -80,3 +80,33 @@ def test_more_restarts_add_to_the_file(tmp_path):
     assert [r["seed"] for r in after["restarts"]] == [0, 1] and len(after["command"]) == 2
     assert after["apex"] >= before["apex"]
     assert after["apex"] == max(r["apex"] for r in after["restarts"] if r["landed"])
+
+
+def test_a_restart_from_a_policy_repeats_its_first_jump_and_improves_on_it(tmp_path):
+    import ppo_jump
+
+    ckpt = ROOT / "results" / "1leg_ta100_s1" / "checkpoints" / "ckpt_003002368.pt"  # a committed reference run
+    cfg = bound.env_config_for(1, 100.0, "{}")
+    actions = bound.policy_actions(ckpt, 1, 100.0, cfg)
+    env = bound.RangerJumpEnv(legs=1, torque_limit=100.0, **cfg)
+    assert actions.shape == (bound.window_steps(env), 6) and np.abs(actions).max() <= 1.0
+    # open-loop, its actions repeat the policy's closed-loop jump exactly: the simulation is deterministic
+    act, _ = ppo_jump.load_policy(ckpt)
+    closed = evaluate.rollout(env, act, len(actions), 0)
+    opened = evaluate.rollout(env, bound.SequenceJump(actions), len(actions), 0)
+    env.close()
+    assert np.array_equal(closed.heights, opened.heights) and closed.heights.max() > 0.3
+    start = bound.evaluate_jump(actions, 1, 100.0, cfg)
+    out = subprocess.run([sys.executable, str(ROOT / "bound.py"), "optimise", "--legs", "1", "--torque-limit", "100",
+                          "--restarts", "0", "--start-from", str(ckpt), "--max-evals", "24", "--popsize", "12",
+                          "--out-dir", str(tmp_path)],
+                         capture_output=True, text=True, cwd=ROOT, timeout=300)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    data = json.loads((tmp_path / "bound_1leg_100.json").read_text())
+    restart = data["restarts"][0]
+    assert restart["start"] == str(ckpt) and restart["start_apex"] == start["apex"]
+    assert data["apex"] >= start["apex"] and data["params"] is None and len(data["actions"]) == len(actions)
+    assert bound.evaluate_jump(data["actions"], 1, 100.0, data["env_config"])["apex"] == data["apex"]
+    act, _, env_config = evaluate._policy(tmp_path / "bound_1leg_100.json")  # it films like a checkpoint
+    assert evaluate.jump_test(act, 1, 100.0, 2.0, env_config)["max_jump_height"] >= data["apex"] - 1e-9
+    assert "(from 1leg_ta100_s1)" in "\n".join(bound.summary_lines(tmp_path))

@@ -162,10 +162,18 @@ def test_two_legged_defaults_are_resolved_and_recorded(tmp_path):
     config = json.loads((run_dir / "config.json").read_text())
     assert config["exploration"] == "mirror" and config["switch_env_kwargs"] == ppo_jump.SWITCH_DEFAULTS[2]
     assert config["env_config"]["p_fall"] == 300.0 and config["env_config"]["h_stimulus"] == -0.10
+    assert config["ppo"]["anneal_lr_to"] == ppo_jump.ANNEAL_LR_TO[2] > 0
+    assert config["env_kwargs"] == {"randomize_dynamics": 0.15} and config["env_config"]["randomize_dynamics"] == 0.15
     one = ppo_jump.train(tiny_args(tmp_path, legs=1, total_timesteps=512, save_every=512))
     config = json.loads((one / "config.json").read_text())
     assert config["exploration"] == "independent" and config["switch_env_kwargs"] == {}
-    assert config["env_config"]["p_fall"] == 100.0
+    assert config["env_config"]["p_fall"] == 100.0 and config["ppo"]["anneal_lr_to"] == 0.0
+    assert config["env_kwargs"] == {} and config["env_config"]["randomize_dynamics"] == 0.0
+    # what is given wins over the robot's default, and the rest of the defaults stay
+    given = ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=512, save_every=512, run_name="given",
+                                     env_kwargs='{"randomize_dynamics": 0.05, "k_h": 40}', anneal_lr_to=1.0))
+    config = json.loads((given / "config.json").read_text())
+    assert config["env_kwargs"] == {"randomize_dynamics": 0.05, "k_h": 40} and config["ppo"]["anneal_lr_to"] == 1.0
 
 
 def test_a_run_saved_before_a_setting_existed_resumes_without_it(tmp_path):
@@ -177,6 +185,7 @@ def test_a_run_saved_before_a_setting_existed_resumes_without_it(tmp_path):
     ckpt = torch.load(ckpt_path, weights_only=True)
     for name in ("exploration", "switch_env_kwargs", "init_from", "anneal_lr_to"):
         del ckpt["config"][name]
+    ckpt["config"]["env_kwargs"], ckpt["config"]["env_config"]["randomize_dynamics"] = {}, 0.0  # before it existed
     torch.save(ckpt, ckpt_path)
     args = tiny_args(tmp_path, legs=2, total_timesteps=1024, save_every=512, resume=True)
     ppo_jump.resume_settings(args, dict(ckpt["config"]))
@@ -185,6 +194,7 @@ def test_a_run_saved_before_a_setting_existed_resumes_without_it(tmp_path):
     ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=1024, save_every=512, resume=True))
     config = json.loads((run_dir / "config.json").read_text())
     assert "exploration" not in config and len(config["resumed"]) == 1
+    assert config["env_kwargs"] == {} and config["env_config"]["randomize_dynamics"] == 0.0
     with pytest.raises(ppo_jump.UsageError, match="--exploration is mirror but the run was made with independent"):
         ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=2048, resume=True, exploration="mirror"))
 
