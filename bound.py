@@ -474,9 +474,10 @@ def run_replay(args: ReplayArgs) -> int:
 
 
 def _start_label(restart: dict[str, Any]) -> str:
-    """" (from RUN)" for a restart from a policy (RUN: the run folder of its checkpoint); "" for a random one."""
+    """" (from PARENT/RUN)" for a restart from a policy (the run folder of its checkpoint, and the folder that
+    holds that); "" for a random one."""
     start = restart.get("start", "random")
-    return "" if start == "random" else f" (from {Path(start).parent.parent.name or start})"
+    return "" if start == "random" else f" (from {'/'.join(Path(start).parts[-4:-2]) or start})"
 
 
 def summary_lines(folder: Path) -> list[str]:

@@ -109,4 +109,4 @@ def test_a_restart_from_a_policy_repeats_its_first_jump_and_improves_on_it(tmp_p
     assert bound.evaluate_jump(data["actions"], 1, 100.0, data["env_config"])["apex"] == data["apex"]
     act, _, env_config = evaluate._policy(tmp_path / "bound_1leg_100.json")  # it films like a checkpoint
     assert evaluate.jump_test(act, 1, 100.0, 2.0, env_config)["max_jump_height"] >= data["apex"] - 1e-9
-    assert "(from 1leg_ta100_s1)" in "\n".join(bound.summary_lines(tmp_path))
+    assert "(from results/1leg_ta100_s1)" in "\n".join(bound.summary_lines(tmp_path))
