@@ -119,6 +119,7 @@ _ARG_RULES = {
     "yaw_max": (lambda v: v is None or (_finite(v) and 0 < v <= 180), "None (no gate) or a number in (0, 180] [deg]"),
     "spot_radius": (lambda v: v is None or (_finite(v) and v > 0), "None (no gate) or a finite number > 0 [m]"),
     "drift_max": (lambda v: v is None or (_finite(v) and v > 0), "None (no gate) or a finite number > 0 [m/s]"),
+    "soft_gates": (lambda v: isinstance(v, (bool, np.bool_)), "True or False"),
     "p_fall": (lambda v: v is None or (_finite(v) and v >= 0), "None (the robot's default) or a finite number >= 0"),
     "h_min": (lambda v: _finite(v) and v < 0, "a finite number < 0 [m]"),
     "h_kmin": (lambda v: _finite(v) and v >= 0, "a finite number >= 0 [m]"),
@@ -167,7 +168,8 @@ ROBOT_DEFAULTS = {1: {"h_stimulus": 0.05, "p_fall": 100.0}, 2: {"h_stimulus": -0
 
 # The reward constants, which may change between two steps (set_reward_args): a reward that tightens at
 # a curriculum switch (ppo_jump.py --switch-env-kwargs).
-REWARD_ARGS = ("k_h", "h_stimulus", "h_penalty", "v_max", "yaw_max", "spot_radius", "drift_max", "k_a", "p_fall")
+REWARD_ARGS = ("k_h", "h_stimulus", "h_penalty", "v_max", "yaw_max", "spot_radius", "drift_max", "soft_gates", "k_a",
+               "p_fall")
 
 # The drift gate's average: an exponential average of the pelvis' horizontal velocity with this time
 # constant, about three hops, so that the velocity swings within a hop average out and a steady drift of
@@ -260,7 +262,11 @@ class RangerJumpEnv(gym.Env):
       place; the policy does not observe that position, only its velocities), and while its
       average horizontal velocity over about the last DRIFT_SECONDS (an exponential average) is
       slower than `drift_max`: a steady drift, which the v_max gate lets through as long as each
-      instant is slow enough. (The paper writes K_h twice, in eqs. (4) and (9); we apply it once.)
+      instant is slow enough. With `soft_gates`, the spot and drift gates do not withhold the
+      height reward but scale it, by spot_radius / distance and drift_max / drift beyond them, so
+      that a robot far outside them is still paid more for drifting less (the penalty below
+      h_penalty is then always paid). (The paper writes K_h twice, in eqs. (4) and (9); we apply
+      it once.)
     - `set_reward_args(**changes)` changes these constants (`REWARD_ARGS`) between two steps.
     - `r_angular = -k_a (|w_x| + |w_y| + |w_z|)`, pelvis angular velocity.
     - `r_fall = -p_fall` when the robot falls (see Episode End).
@@ -306,6 +312,8 @@ class RangerJumpEnv(gym.Env):
     | drift_max | None | drift gate: r_height is withheld while the pelvis' horizontal velocity, averaged |
     |           |      | exponentially over DRIFT_SECONDS (from 0 at reset), is this fast [m/s] or faster; |
     |           |      | None: no gate, the paper's reward |
+    | soft_gates | False | the spot and drift gates scale r_height (by spot_radius / distance, drift_max / |
+    |            |       | drift) instead of withholding it |
     | k_a | 0.05 | pelvis angular-velocity penalty gain K_a [1/(rad/s)] |
     | p_fall | None | fall penalty P_fall; None: 100 (one leg), 300 (two legs), see `ROBOT_DEFAULTS` |
     | h_min | -0.60 | fall when h drops below this [m]: the pelvis top (0.97 m standing) is then 0.37 m |
@@ -354,6 +362,7 @@ class RangerJumpEnv(gym.Env):
         yaw_max: float | None = None,
         spot_radius: float | None = None,
         drift_max: float | None = None,
+        soft_gates: bool = False,
         k_a: float = 0.05,
         p_fall: float | None = None,
         h_min: float = -0.60,
@@ -389,6 +398,7 @@ class RangerJumpEnv(gym.Env):
         self.spot_radius = spot_radius
         self._spot = (0.0, 0.0)  # where the pelvis started this episode (x, y), world
         self.drift_max = drift_max
+        self.soft_gates = soft_gates
         self._drift = [0.0, 0.0]  # the drift gate's average of the horizontal pelvis velocity [m/s]
         self.k_a = k_a
         self.p_fall = self.config["p_fall"]
@@ -771,17 +781,23 @@ class RangerJumpEnv(gym.Env):
         """eqs. (4), (9): cubic reward above H_stimulus, cubic penalty below H_penalty; withheld while the
         pelvis moves horizontally faster than v_max, or (if set) faces more than yaw_max [deg] away from d,
         or is `away` spot_radius [m] or more from where the episode started, or its averaged horizontal
-        velocity `drift` is drift_max [m/s] or more."""
+        velocity `drift` is drift_max [m/s] or more; with soft_gates the last two scale the reward above
+        h_stimulus instead (by spot_radius / away, drift_max / drift)."""
         if abs(vx) >= self.v_max or abs(vy) >= self.v_max:
             return 0.0
         if self.yaw_max is not None and abs(yaw) >= math.radians(self.yaw_max):
             return 0.0
+        scale = 1.0
         if self.spot_radius is not None and away >= self.spot_radius:
-            return 0.0
+            if not self.soft_gates:
+                return 0.0
+            scale *= self.spot_radius / away
         if self.drift_max is not None and drift >= self.drift_max:
-            return 0.0
+            if not self.soft_gates:
+                return 0.0
+            scale *= self.drift_max / drift
         if h > self.h_stimulus:
-            return self.k_h * (h - self.h_stimulus) ** 3
+            return scale * self.k_h * (h - self.h_stimulus) ** 3
         if h < self.h_penalty:
             return self.k_h * (h - self.h_penalty) ** 3
         return 0.0

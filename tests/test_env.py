@@ -312,6 +312,21 @@ def test_drift_gate_withholds_a_steady_drift_not_a_sway():
     env.close()
 
 
+def test_soft_gates_scale_the_height_reward_instead_of_withholding_it():
+    env = RangerJumpEnv(legs=2, k_h=10.0, h_stimulus=0.0, spot_radius=0.25, drift_max=0.03)
+    full = env._reward_height(0.3, 0.0, 0.0, 0.0, 0.1, 0.01)
+    assert full == pytest.approx(10 * 0.3**3) and env._reward_height(0.3, 0.0, 0.0, 0.0, 0.5, 0.01) == 0.0
+    env.set_reward_args(soft_gates=True)
+    assert env._reward_height(0.3, 0.0, 0.0, 0.0, 0.1, 0.01) == full  # inside both gates: as before
+    assert env._reward_height(0.3, 0.0, 0.0, 0.0, 0.5, 0.01) == pytest.approx(full * 0.5)  # twice the radius
+    assert env._reward_height(0.3, 0.0, 0.0, 0.0, 1.0, 0.06) == pytest.approx(full * 0.25 * 0.5)
+    # less drift is paid more, however far outside the gate; the hard gates (v_max, yaw_max) still withhold
+    assert env._reward_height(0.3, 0.0, 0.0, 0.0, 0.1, 0.3) < env._reward_height(0.3, 0.0, 0.0, 0.0, 0.1, 0.2)
+    assert env._reward_height(0.3, 2.0, 0.0, 0.0, 0.1, 0.01) == 0.0
+    assert env._reward_height(-0.5, 0.0, 0.0, 0.0, 1.0, 0.3) < 0  # the squat penalty is paid in full
+    env.close()
+
+
 def test_reward_constants_change_between_steps():
     env = RangerJumpEnv(legs=2)
     env.reset(seed=0)
