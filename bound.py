@@ -209,9 +209,11 @@ def sequence_basis(steps: int, control_dt: float) -> np.ndarray:
     return np.clip(1.0 - np.abs(k - knots[None, :]) / (knots[1] - knots[0]), 0.0, None) * (k <= last)
 
 
-def optimise_from(start: np.ndarray, legs: int, torque_limit: float, env_config: dict[str, Any], seed: int,
-                  max_evals: int, popsize: int | None = None, log=None) -> dict[str, Any]:  # fmt: skip
-    """One CMA-ES run from a sequence of actions (a policy's): its best jump and convergence curve."""
+def optimise_from(start: np.ndarray, start_result: dict[str, float], legs: int, torque_limit: float,
+                  env_config: dict[str, Any], seed: int, max_evals: int, popsize: int | None = None,
+                  log=None) -> dict[str, Any]:  # fmt: skip
+    """One CMA-ES run from a sequence of actions (a policy's), whose evaluate_jump is `start_result`: its best
+    jump and convergence curve."""
     env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_config)
     basis = sequence_basis(len(start), env.control_dt)
     env.close()
@@ -221,17 +223,17 @@ def optimise_from(start: np.ndarray, legs: int, torque_limit: float, env_config:
 
     return _search(np.zeros(SEQUENCE_KNOTS * start.shape[1]), SEQUENCE_SIGMA, None, actions,
                    lambda _x, jump: {"actions": jump.tolist()}, legs, torque_limit, env_config, seed, max_evals,
-                   popsize, log, score_start=True)  # fmt: skip
+                   popsize, log, start_result)  # fmt: skip
 
 
 def _search(x0: np.ndarray, sigma: float, bounds: list[float] | None, jump_of, keep, legs: int, torque_limit: float,
             env_config: dict[str, Any], seed: int, max_evals: int, popsize: int | None, log,
-            score_start: bool = False) -> dict[str, Any]:  # fmt: skip
+            start_result: dict[str, float] | None = None) -> dict[str, Any]:  # fmt: skip
     """CMA-ES from x0; `jump_of(x)` is the jump (for evaluate_jump), `keep(x, jump)` what the best one saves.
-    `score_start`: x0 itself is the first evaluation, so the result is never below the start."""
+    `start_result`, x0's own evaluation, counts as the first one, so the result is never below the start."""
     import cma
 
-    opts = {"seed": seed + 1, "maxfevals": max_evals - int(score_start), "verbose": -9}
+    opts = {"seed": seed + 1, "maxfevals": max_evals - (start_result is not None), "verbose": -9}
     if bounds:
         opts["bounds"] = bounds
     if popsize:
@@ -239,9 +241,8 @@ def _search(x0: np.ndarray, sigma: float, bounds: list[float] | None, jump_of, k
     es = cma.CMAEvolutionStrategy(x0.tolist(), sigma, opts)
     best: dict[str, Any] = {"score": -math.inf}
     curve, evals, start = [], 0, time.time()
-    if score_start:
-        jump = jump_of(x0)
-        best = {**evaluate_jump(jump, legs, torque_limit, env_config), **keep(x0, jump)}
+    if start_result is not None:
+        best = {**start_result, **keep(x0, jump_of(x0))}
         evals = 1
         curve.append({"evaluations": 1, "best_apex": best["apex"] if best["landed"] else None,
                       "best_score": best["score"]})  # fmt: skip
@@ -272,7 +273,7 @@ def _restart(job: tuple) -> dict[str, Any]:
     first = evaluate_jump(actions, legs, torque_limit, env_config)
     log(f"restart {seed}: the first jump of {start}, replayed open-loop: {first['apex']:.3f} m "
         f"({'landed' if first['landed'] else 'not landed'})")  # fmt: skip
-    run = optimise_from(actions, legs, torque_limit, env_config, seed, max_evals, popsize, log)
+    run = optimise_from(actions, first, legs, torque_limit, env_config, seed, max_evals, popsize, log)
     return {**run, "start": str(start), "start_apex": first["apex"], "start_landed": first["landed"]}
 
 

@@ -60,11 +60,10 @@ class Args:
     """JSON object of extra RangerJumpEnv keyword arguments (reward constants, gains, rates), e.g. '{"k_h": 50}';
     a new two-legged run adds {"randomize_dynamics": 0.15} unless it is given (see TRAIN_ENV_DEFAULTS)"""
     switch_env_kwargs: str = "auto"
-    """JSON object of reward constants (k_h, h_stimulus, h_penalty, v_max, yaw_max, spot_radius, drift_max, k_a,
-    p_fall)
-    that change at --reward-switch-steps, in plain training too (so that a run without the curriculum is paid
-    as one with it); "auto": the robot's own (two legs: {"v_max": 0.3, "yaw_max": 20, "spot_radius": 0.25,
-    "drift_max": 0.03}, see SWITCH_DEFAULTS; one leg: none)"""
+    """JSON object of reward constants (k_h, h_stimulus, h_penalty, v_max, yaw_max, spot_radius, drift_max,
+    soft_gates, k_a, p_fall) that change at --reward-switch-steps, in plain training too (so that a run
+    without the curriculum is paid as one with it); "auto": the robot's own (two legs: {"v_max": 0.3,
+    "yaw_max": 20, "spot_radius": 0.25, "drift_max": 0.03}, see SWITCH_DEFAULTS; one leg: none)"""
     reward_switch_steps: int | None = None
     """the step from which --switch-env-kwargs hold; default: halfway through stage 2, i.e. --curriculum-steps
     plus half the rest (6.5M of 10M with --curriculum-steps 3000000), so that the robot has learned to jump
@@ -277,8 +276,8 @@ def resolved_anneal_lr_to(legs: int, anneal_lr_to: float | None) -> float:
 
 def resolved_env_kwargs(legs: int, text: str) -> str:
     """--env-kwargs of a new run with the robot's TRAIN_ENV_DEFAULTS added where not given (as JSON text)."""
-    given = parse_env_kwargs(text)
-    return json.dumps({**TRAIN_ENV_DEFAULTS.get(legs, {}), **given}) if TRAIN_ENV_DEFAULTS.get(legs) else text
+    defaults = TRAIN_ENV_DEFAULTS.get(legs, {})
+    return json.dumps({**defaults, **parse_env_kwargs(text)}) if defaults else text
 
 
 def resolved_switch_env_kwargs(legs: int, text: str) -> str:
