@@ -63,7 +63,7 @@ class Args:
     """JSON object of reward constants (k_h, h_stimulus, h_penalty, v_max, yaw_max, spot_radius, drift_max,
     soft_gates, k_a, p_fall) that change at --reward-switch-steps, in plain training too (so that a run
     without the curriculum is paid as one with it); "auto": the robot's own (two legs: {"v_max": 0.3,
-    "yaw_max": 20, "spot_radius": 0.25, "drift_max": 0.03}, see SWITCH_DEFAULTS; one leg: none)"""
+    "yaw_max": 20, "spot_radius": 0.25, "drift_max": 0.03, "soft_gates": true}, see SWITCH_DEFAULTS; one leg: none)"""
     reward_switch_steps: int | None = None
     """the step from which --switch-env-kwargs hold; default: halfway through stage 2, i.e. --curriculum-steps
     plus half the rest (6.5M of 10M with --curriculum-steps 3000000), so that the robot has learned to jump
@@ -243,9 +243,12 @@ INIT_ACTIONS = ("auto", "zero", "standing")
 # 0.02-0.04 m/s; the averaged gate sees the drift and not the sway. From the start, a speed gate made it
 # timid (it learned to stand still before it jumped); at the torque switch itself the gates withheld almost
 # all of its height reward (the jumps learned at T_E do not pass them), so they come halfway through stage 2.
+# Even there its jumps drifted about 7x drift_max, and gates that withhold the reward left it almost no
+# signal of which jumps drifted less; gates that scale the reward (soft_gates) did (from the same 6.0M
+# checkpoint: 5 of 5 jump tests landed, 0.22 m high, against 4 of 5 and 0.18 m).
 SWITCH_DEFAULTS: dict[int, dict[str, Any]] = {
     1: {},
-    2: {"v_max": 0.3, "yaw_max": 20.0, "spot_radius": 0.25, "drift_max": 0.03},
+    2: {"v_max": 0.3, "yaw_max": 20.0, "spot_radius": 0.25, "drift_max": 0.03, "soft_gates": True},
 }
 
 # --anneal-lr-to default per robot. Two legs: the reward switch comes halfway through stage 2, and the
