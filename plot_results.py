@@ -16,6 +16,8 @@ Output, PNG and PDF each:
 - `fig6b_one_leg_curriculum`: one leg, curriculum runs vs plain training at the same T_A.
 - `fig6c_two_leg_curriculum`: the same for two legs.
 - `train_<run folder>`: training curves of one run (return, jump height, reward terms, T_max).
+- `bound_convergence` (if `FOLDER/bounds` holds bound.py files): each CMA-ES restart's best landed
+  apex over its evaluations, per robot and torque limit, with the bound.
 
 Seeds: runs sharing (legs, T_E, T_A, stage-1 steps) form one experiment, drawn as the mean over
 seeds with a shaded band (min-max by default, `--band std` for mean +- 1 sample std). Seeds whose
@@ -469,6 +471,60 @@ def draw_bounds(ax: Axes, legs: int, limits: Iterable[float], bounds: dict[tuple
                        label=f"open-loop bound, {t:g} Nm")  # fmt: skip
 
 
+def read_bound_files(folder: Path) -> list[dict[str, Any]]:
+    """Every readable bound.py file in `folder`, one leg before two, by torque limit."""
+    out = []
+    for path in sorted(Path(folder).glob("bound_*leg_*.json")):
+        try:
+            data = json.loads(path.read_text())
+            _ = int(data["legs"]), float(data["torque_limit"]), float(data["apex"]), data["restarts"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue  # read_bounds has said so
+        out.append(data)
+    return sorted(out, key=lambda d: (int(d["legs"]), float(d["torque_limit"])))
+
+
+def plot_bound_convergence(bound_files: Sequence[dict[str, Any]], out_dir: Path) -> list[Path]:
+    """`bound_convergence`: per robot and torque limit, the best landed apex of each CMA-ES restart over
+    its evaluations (restarts from a trained policy in colour, from random starts in grey) and the bound."""
+    if not bound_files:
+        return []
+    ncols = min(3, len(bound_files))
+    nrows = math.ceil(len(bound_files) / ncols)
+    fig = Figure(figsize=(4.2 * ncols, 3.2 * nrows + 0.3), dpi=FIG6_DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    fig.get_layout_engine().set(rect=(0, FOOTER_HEIGHT, 1, 1 - FOOTER_HEIGHT))
+    axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
+    for ax, d in zip(axes, bound_files):
+        policy_index = 0
+        for r in d["restarts"]:
+            curve = r.get("curve") or []
+            evals = np.array([c["evaluations"] for c in curve], dtype=float)
+            apex = np.array([np.nan if c.get("best_apex") is None else c["best_apex"] for c in curve], dtype=float)
+            if r.get("start", "random") == "random":
+                ax.plot(evals, apex, color="0.6", linewidth=0.9)
+            else:
+                label = "/".join(Path(r["start"]).parts[-4:-2]) or str(r["start"])
+                ax.plot(evals, apex, color=f"C{policy_index}", linewidth=1.4, label=f"from {label}")
+                policy_index += 1
+        within = d.get("restarts_within_3_percent", "-")
+        ax.axhline(float(d["apex"]), color="k", linestyle="--", linewidth=1.0,
+                   label=f"bound {float(d['apex']):.3f} m")  # fmt: skip
+        robot = "one leg" if int(d["legs"]) == 1 else "two legs"
+        ax.set_title(f"{robot}, {float(d['torque_limit']):g} Nm: {within} of {len(d['restarts'])} within 3 %",
+                     fontsize=9)  # fmt: skip
+        ax.set_xlabel("evaluations (simulated jumps)")
+        ax.set_ylabel("best landed apex [m]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=6, loc="lower right")
+    for ax in axes[len(bound_files):]:
+        ax.set_visible(False)
+    commits = sorted({str(d.get("git_commit", "?"))[:7] for d in bound_files})
+    fig.text(0.005, 0.008, f"{len(bound_files)} bound files · commit {', '.join(commits)} · grey: restarts from "
+             "random crouch jumps; a gap: nothing landed yet", fontsize=8, color="0.35")  # fmt: skip
+    return save_figure(fig, out_dir, "bound_convergence")
+
+
 def finish_height_axes(ax: Axes, title: str) -> None:
     ax.set_title(title)
     ax.set_xlabel(STEPS_LABEL)
@@ -655,6 +711,7 @@ def plot_folder(args: PlotArgs) -> int:
         written += plot_torque_limits(groups, out_dir, args.band, bounds)
         written += plot_curriculum(groups, 1, out_dir, args.band, bounds)
         written += plot_curriculum(groups, 2, out_dir, args.band, bounds)
+        written += plot_bound_convergence(read_bound_files(root / BOUNDS_FOLDER), out_dir)
         if args.training_figures:
             for run, stem in zip(runs, training_stems(runs, root), strict=True):
                 if table_length(run.train) == 0:

@@ -8,6 +8,7 @@ import csv
 import importlib
 import io
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -443,6 +444,40 @@ def test_bounds_give_a_learned_over_bound_column_and_dashed_lines(tmp_path: Path
     finally:
         plt.Axes.axhline = original
     assert (0.4, "--") in lines
+
+
+def test_bound_files_give_a_convergence_figure_of_every_restart(tmp_path: Path) -> None:
+    write_run(tmp_path / "a_100", t_a=100.0, final_height=0.5)
+    (tmp_path / "bounds").mkdir()
+    restarts = [{"seed": 0, "start": "random", "curve": [{"evaluations": 12, "best_apex": None},
+                                                         {"evaluations": 24, "best_apex": 0.3}]},
+                {"seed": 1, "start": "results/x_s1/checkpoints/ckpt_1.pt",
+                 "curve": [{"evaluations": 1, "best_apex": 0.5}, {"evaluations": 13, "best_apex": 0.55}]}]  # fmt: skip
+    for legs in (1, 2):
+        (tmp_path / "bounds" / f"bound_{legs}leg_100.json").write_text(json.dumps(
+            {"legs": legs, "torque_limit": 100.0, "apex": 0.55, "restarts": restarts, "restarts_within_3_percent": 1}))
+    (tmp_path / "bounds" / "bound_1leg_7.json").write_text("{broken")
+    files = pr.read_bound_files(tmp_path / "bounds")
+    assert [(d["legs"], d["torque_limit"]) for d in files] == [(1, 100.0), (2, 100.0)]
+    import matplotlib.pyplot as plt
+
+    drawn = []
+    original = plt.Axes.plot
+
+    def recording_plot(self, x, y, *a, **kw):
+        drawn.append((list(x), list(y), kw.get("label")))
+        return original(self, x, y, *a, **kw)
+
+    plt.Axes.plot = recording_plot
+    try:
+        assert run_main([str(tmp_path), "--no-training-figures"])[0] == 0
+    finally:
+        plt.Axes.plot = original
+    assert (tmp_path / "figures" / "bound_convergence.png").is_file()
+    curves = [d for d in drawn if d[0] in ([12.0, 24.0], [1.0, 13.0])]
+    assert len(curves) == 4  # two restarts in each of two panels
+    assert curves[1][1] == [0.5, 0.55] and curves[1][2] == "from results/x_s1"
+    assert math.isnan(curves[0][1][0]) and curves[0][1][1] == 0.3  # nothing landed yet: a gap
 
 
 def test_table_shows_whether_the_robustness_report_passes(tmp_path: Path) -> None:
