@@ -1223,10 +1223,15 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
     env_config = full_env_config(args.legs, args.t_a, env_kwargs)
     if start_ckpt is not None and "env_config" in start_ckpt["config"]:
         saved_env = start_ckpt["config"]["env_config"]
-        changed = sorted(k for k in set(saved_env) | set(env_config) if saved_env.get(k) != env_config.get(k))
+        changed = sorted(k for k in saved_env if saved_env[k] != env_config.get(k))
+        newer = sorted(set(env_config) - set(saved_env))  # added to the env since: the run has them at their defaults
         if changed:  # the same kwargs under other defaults: the run continues in the env it was trained in
             print(f"note: today's env defaults differ from the run's in {', '.join(changed)}; the run keeps its own",
                   flush=True)  # fmt: skip
+        if newer:
+            print(f"note: the run predates env argument(s) {', '.join(newer)}; it keeps them at their defaults",
+                  flush=True)  # fmt: skip
+        if changed or newer:
             env_config = dict(saved_env)
     args.batch_size = args.num_envs * args.num_steps
     args.minibatch_size = args.batch_size // args.num_minibatches

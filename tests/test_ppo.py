@@ -176,7 +176,7 @@ def test_two_legged_defaults_are_resolved_and_recorded(tmp_path):
     assert config["env_kwargs"] == {"randomize_dynamics": 0.05, "k_h": 40} and config["ppo"]["anneal_lr_to"] == 1.0
 
 
-def test_a_run_saved_before_a_setting_existed_resumes_without_it(tmp_path):
+def test_a_run_saved_before_a_setting_existed_resumes_without_it(tmp_path, capsys):
     """A run made before --exploration and --switch-env-kwargs existed goes on as it was made, not with
     today's two-legged defaults."""
     run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=512, save_every=512,
@@ -186,6 +186,7 @@ def test_a_run_saved_before_a_setting_existed_resumes_without_it(tmp_path):
     for name in ("exploration", "switch_env_kwargs", "init_from", "anneal_lr_to"):
         del ckpt["config"][name]
     ckpt["config"]["env_kwargs"], ckpt["config"]["env_config"]["randomize_dynamics"] = {}, 0.0  # before it existed
+    del ckpt["config"]["env_config"]["soft_gates"]  # an env argument added since
     torch.save(ckpt, ckpt_path)
     args = tiny_args(tmp_path, legs=2, total_timesteps=1024, save_every=512, resume=True)
     ppo_jump.resume_settings(args, dict(ckpt["config"]))
@@ -195,6 +196,9 @@ def test_a_run_saved_before_a_setting_existed_resumes_without_it(tmp_path):
     config = json.loads((run_dir / "config.json").read_text())
     assert "exploration" not in config and len(config["resumed"]) == 1
     assert config["env_kwargs"] == {} and config["env_config"]["randomize_dynamics"] == 0.0
+    out = capsys.readouterr().out
+    assert "note: the run predates env argument(s) soft_gates; it keeps them at their defaults" in out
+    assert "defaults differ" not in out
     with pytest.raises(ppo_jump.UsageError, match="--exploration is mirror but the run was made with independent"):
         ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=2048, resume=True, exploration="mirror"))
 
