@@ -110,3 +110,12 @@ def test_a_restart_from_a_policy_repeats_its_first_jump_and_improves_on_it(tmp_p
     act, _, env_config = evaluate._policy(tmp_path / "bound_1leg_100.json")  # it films like a checkpoint
     assert evaluate.jump_test(act, 1, 100.0, 2.0, env_config)["max_jump_height"] >= data["apex"] - 1e-9
     assert "(from results/1leg_ta100_s1)" in "\n".join(bound.summary_lines(tmp_path))
+    # a random restart added with --more keeps the policy's jump as the bound when it scores below it
+    more = subprocess.run([sys.executable, str(ROOT / "bound.py"), "optimise", "--legs", "1", "--torque-limit", "100",
+                           "--restarts", "1", "--max-evals", "12", "--popsize", "12", "--out-dir", str(tmp_path),
+                           "--more"], capture_output=True, text=True, cwd=ROOT, timeout=300)  # fmt: skip
+    assert more.returncode == 0, more.stderr
+    after = json.loads((tmp_path / "bound_1leg_100.json").read_text())
+    assert len(after["restarts"]) == 2 and after["apex"] == max(data["apex"], after["restarts"][1]["apex"])
+    if after["apex"] == data["apex"]:
+        assert after["actions"] == data["actions"] and after["params"] is None and "x" not in after["restarts"][0]
