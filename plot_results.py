@@ -167,13 +167,26 @@ NOT_SETTINGS = {
 }  # fmt: skip
 
 
+def _canonical(value: Any) -> Any:
+    """`value` with every whole float an int (20.0 -> 20), so that a setting given as 20 and as 20.0 compares
+    (and reads) alike."""
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    if isinstance(value, dict):
+        return {k: _canonical(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_canonical(v) for v in value]
+    return value
+
+
 def run_settings(config: dict[str, Any]) -> tuple[tuple[str, str], ...]:
-    """The other settings of a run as sorted (name, value) pairs; env_kwargs are spread out."""
+    """The other settings of a run as sorted (name, value) pairs; env_kwargs are spread out. Numbers
+    compare by value: 20 and 20.0 are one setting."""
     if isinstance(config.get("ppo"), dict) and isinstance(config.get("env_config"), dict):
         # the trainer wrote its learning settings and the resolved env apart: compare exactly those
         out = {**config["ppo"], **{k: v for k, v in config["env_config"].items() if k != "render_size"}}
         out["switch_env_kwargs"] = config.get("switch_env_kwargs", {})  # the reward from the switch on
-        return tuple(sorted((k, json.dumps(v, sort_keys=True)) for k, v in out.items()))
+        return tuple(sorted((k, json.dumps(_canonical(v), sort_keys=True)) for k, v in out.items()))
     # older configs: every flag but those that only say where or how fast a run went
     out = {k: v for k, v in config.items() if k not in NOT_SETTINGS and k not in ("env_kwargs", "env_config")}
     env_kwargs = config.get("env_kwargs")
@@ -184,7 +197,7 @@ def run_settings(config: dict[str, Any]) -> tuple[tuple[str, str], ...]:
             env_kwargs = {"env_kwargs": env_kwargs}
     if isinstance(env_kwargs, dict):
         out.update(env_kwargs)
-    return tuple(sorted((k, json.dumps(v, sort_keys=True)) for k, v in out.items()))
+    return tuple(sorted((k, json.dumps(_canonical(v), sort_keys=True)) for k, v in out.items()))
 
 
 def _number(config: dict[str, Any], key: str) -> float:

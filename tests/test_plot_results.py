@@ -384,6 +384,17 @@ def test_runs_with_other_settings_are_other_experiments(tmp_path: Path) -> None:
     assert sizes == [("100 Nm [gamma=0.99, p_fall=-]", 2), ("100 Nm [gamma=0.995, p_fall=200]", 1)]
 
 
+def test_a_setting_written_as_20_and_as_20_0_is_one_experiment(tmp_path: Path) -> None:
+    for name, seed, yaw in (("a", 1, 20), ("b", 2, 20.0), ("c", 3, 25)):
+        folder = write_run(tmp_path / name, t_a=100.0, seed=seed)
+        config = json.loads((folder / "config.json").read_text())
+        config["env_kwargs"] = {"yaw_max": yaw, "soft_gates": True}
+        (folder / "config.json").write_text(json.dumps(config))
+    groups = pr.group_runs(pr.load_runs(tmp_path))
+    assert sorted(len(runs) for runs in groups.values()) == [1, 2]
+    assert ("soft_gates", "true") in pr.run_settings(json.loads((tmp_path / "a" / "config.json").read_text()))
+
+
 def test_same_limits_with_another_stage_length_get_their_own_label(tmp_path: Path) -> None:
     for name, steps in (("a", 3 * M), ("b", 3 * M), ("c", 10 * M)):
         write_run(tmp_path / name, t_e=100.0, t_a=50.0, curriculum_steps=steps, seed=ord(name))
@@ -567,7 +578,7 @@ def test_experiments_and_labels_come_from_the_resolved_configuration(tmp_path: P
     groups = pr.group_runs(pr.load_runs(tmp_path))
     labels = sorted((e.label, len(runs)) for e, runs in groups.items())
     # runs at the defaults are one experiment, labelled by the setting that differs, with its value
-    assert labels == [("100 Nm [friction=0.8]", 1), ("100 Nm [friction=1.0]", 2)]
+    assert labels == [("100 Nm [friction=0.8]", 1), ("100 Nm [friction=1]", 2)]
 
 
 def test_jump_test_text_shows_tilt_and_drift_when_logged() -> None:
