@@ -389,7 +389,7 @@ def run_optimise(args: OptimiseArgs) -> int:
         if physics_of(previous["env_config"]) != physics_of(env_config):
             raise UsageError(f"--more: {path} was optimised in another env; leave --more out to start afresh")
         for r in previous["restarts"]:  # files before per-restart x: the best restart's x is the file's
-            if "x" not in r and "actions" not in r and r["apex"] == previous["apex"] and previous.get("x") is not None:
+            if "x" not in r and "actions" not in r and r["apex"] == previous["apex"]:  # not a policy restart
                 r["x"] = previous["x"]
         if isinstance(previous["command"], str):
             previous["command"] = [previous["command"]]
@@ -418,7 +418,7 @@ def run_optimise(args: OptimiseArgs) -> int:
     apexes = [r["apex"] for r in landed]
     spread = (max(apexes) - min(apexes)) / max(apexes)
     agree = sum(a >= (1 - AGREEMENT) * max(apexes) for a in apexes)  # restarts within 3 % of the best
-    p = decode(np.array(best["x"])) if best.get("x") is not None else None
+    p = decode(np.array(best["x"])) if "x" in best else None
     jump = {"params": p, "x": best.get("x"), "actions": best.get("actions"), "start": best.get("start", "random")}
     scripted = evaluate_jump(SCRIPTED_PARAMS, args.legs, args.torque_limit, env_config)
     again = replay({"legs": args.legs, "torque_limit": args.torque_limit, "env_config": env_config, **jump})

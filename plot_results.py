@@ -391,12 +391,13 @@ def moving_average(values: np.ndarray, window: int) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 
 
-def new_figure(pixels: tuple[int, int], dpi: int, nrows: int = 1, ncols: int = 1) -> tuple[Figure, Any]:
+def new_figure(pixels: tuple[int, int], dpi: int, nrows: int = 1, ncols: int = 1,
+               sharex: bool = True) -> tuple[Figure, Any]:  # fmt: skip
     """An Agg figure of exactly `pixels` at `dpi`, with constrained layout and room for a footer."""
     fig = Figure(figsize=(pixels[0] / dpi, pixels[1] / dpi), dpi=dpi, layout="constrained")
     FigureCanvasAgg(fig)
     fig.get_layout_engine().set(rect=(0, FOOTER_HEIGHT, 1, 1 - FOOTER_HEIGHT))
-    axes = fig.subplots(nrows, ncols, sharex=True, squeeze=nrows * ncols == 1)
+    axes = fig.subplots(nrows, ncols, sharex=sharex, squeeze=nrows * ncols == 1)
     return fig, axes
 
 
@@ -463,16 +464,29 @@ def draw_experiment(
 BOUNDS_FOLDER = "bounds"  # <results>/bounds/bound_<legs>leg_<limit>.json, written by bound.py
 
 
-def read_bounds(folder: Path) -> dict[tuple[int, float], float]:
-    """(legs, torque limit) -> the open-loop bound's apex [m] (bound.py), for every bound file in `folder`."""
-    out = {}
+def read_bound_files(folder: Path) -> list[dict[str, Any]]:
+    """Every readable bound.py file in `folder` (one with legs, torque_limit and apex), one leg before two,
+    by torque limit; says which it skips."""
+    out = []
     for path in sorted(Path(folder).glob("bound_*leg_*.json")):
         try:
             data = json.loads(path.read_text())
-            out[(int(data["legs"]), float(data["torque_limit"]))] = float(data["apex"])
+            _ = int(data["legs"]), float(data["torque_limit"]), float(data["apex"])
         except (OSError, ValueError, KeyError, TypeError):
             note(f"skipping {path}: not a bound.py file")
-    return out
+            continue
+        out.append(data)
+    return sorted(out, key=lambda d: (int(d["legs"]), float(d["torque_limit"])))
+
+
+def bounds_of(bound_files: Iterable[dict[str, Any]]) -> dict[tuple[int, float], float]:
+    """(legs, torque limit) -> the open-loop bound's apex [m]."""
+    return {(int(d["legs"]), float(d["torque_limit"])): float(d["apex"]) for d in bound_files}
+
+
+def read_bounds(folder: Path) -> dict[tuple[int, float], float]:
+    """(legs, torque limit) -> the open-loop bound's apex [m] (bound.py), for every bound file in `folder`."""
+    return bounds_of(read_bound_files(folder))
 
 
 def draw_bounds(ax: Axes, legs: int, limits: Iterable[float], bounds: dict[tuple[int, float], float],
@@ -484,30 +498,17 @@ def draw_bounds(ax: Axes, legs: int, limits: Iterable[float], bounds: dict[tuple
                        label=f"open-loop bound, {t:g} Nm")  # fmt: skip
 
 
-def read_bound_files(folder: Path) -> list[dict[str, Any]]:
-    """Every readable bound.py file in `folder`, one leg before two, by torque limit."""
-    out = []
-    for path in sorted(Path(folder).glob("bound_*leg_*.json")):
-        try:
-            data = json.loads(path.read_text())
-            _ = int(data["legs"]), float(data["torque_limit"]), float(data["apex"]), data["restarts"]
-        except (OSError, ValueError, KeyError, TypeError):
-            continue  # read_bounds has said so
-        out.append(data)
-    return sorted(out, key=lambda d: (int(d["legs"]), float(d["torque_limit"])))
-
-
 def plot_bound_convergence(bound_files: Sequence[dict[str, Any]], out_dir: Path) -> list[Path]:
     """`bound_convergence`: per robot and torque limit, the best landed apex of each CMA-ES restart over
-    its evaluations (restarts from a trained policy in colour, from random starts in grey) and the bound."""
+    its evaluations (restarts from a trained policy in colour, from random starts in grey) and the bound.
+    Files without restarts (hand-written bounds) are left out."""
+    bound_files = [d for d in bound_files if d.get("restarts")]
     if not bound_files:
         return []
     ncols = min(3, len(bound_files))
     nrows = math.ceil(len(bound_files) / ncols)
-    fig = Figure(figsize=(4.2 * ncols, 3.2 * nrows + 0.3), dpi=FIG6_DPI, layout="constrained")
-    FigureCanvasAgg(fig)
-    fig.get_layout_engine().set(rect=(0, FOOTER_HEIGHT, 1, 1 - FOOTER_HEIGHT))
-    axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
+    fig, axes = new_figure((630 * ncols, 480 * nrows + 45), FIG6_DPI, nrows, ncols, sharex=False)
+    axes = np.atleast_1d(axes).ravel()
     for ax, d in zip(axes, bound_files):
         policy_index = 0
         for r in d["restarts"]:
@@ -532,7 +533,8 @@ def plot_bound_convergence(bound_files: Sequence[dict[str, Any]], out_dir: Path)
         ax.legend(fontsize=6, loc="lower right")
     for ax in axes[len(bound_files):]:
         ax.set_visible(False)
-    commits = sorted({str(d.get("git_commit", "?"))[:7] for d in bound_files})
+    commits = sorted({c.strip()[:7] for d in bound_files  # a file added to with --more: "A, then B"
+                      for c in str(d.get("git_commit", "?")).replace(", then ", ",").split(",")})
     fig.text(0.005, 0.008, f"{len(bound_files)} bound files · commit {', '.join(commits)} · grey: restarts from "
              "random crouch jumps; a gap: nothing landed yet", fontsize=8, color="0.35")  # fmt: skip
     return save_figure(fig, out_dir, "bound_convergence")
@@ -718,13 +720,14 @@ def plot_folder(args: PlotArgs) -> int:
     if not runs:
         raise InputError(f"nothing to plot: no run folders (with a readable {CONFIG_FILE}) in {root}")
     groups = group_runs(runs)
-    bounds = read_bounds(root / BOUNDS_FOLDER)
+    bound_files = read_bound_files(root / BOUNDS_FOLDER)
+    bounds = bounds_of(bound_files)
     written: list[Path] = []
     with matplotlib.rc_context(STYLE):
         written += plot_torque_limits(groups, out_dir, args.band, bounds)
         written += plot_curriculum(groups, 1, out_dir, args.band, bounds)
         written += plot_curriculum(groups, 2, out_dir, args.band, bounds)
-        written += plot_bound_convergence(read_bound_files(root / BOUNDS_FOLDER), out_dir)
+        written += plot_bound_convergence(bound_files, out_dir)
         if args.training_figures:
             for run, stem in zip(runs, training_stems(runs, root), strict=True):
                 if table_length(run.train) == 0:
