@@ -126,6 +126,7 @@ _ARG_RULES = {
     "init_pose_deg": (_reals(3, lambda x: True), "3 finite angles (HFE, KFE, APD) [deg]"),
     "reset_noise": (lambda v: _finite(v) and v >= 0, "a finite number >= 0 [rad]"),
     "reset_drop_height": (lambda v: _finite(v) and 0 <= v <= 1, "a finite number in [0, 1] [m]"),
+    "reset_yaw": (lambda v: _finite(v) and 0 <= v <= 180, "a number in [0, 180] [deg]"),
     "solver_iterations": (lambda v: _int(v) and v > 0, "an int > 0"),
     "max_joint_velocity": (lambda v: _finite(v) and v > 0, "a finite number > 0 [rad/s]"),
     "motor_no_load_speed": (lambda v: v is None or (_finite(v) and v > 0), "None or a finite number > 0 [rad/s]"),
@@ -151,6 +152,8 @@ def check_env_args(args: dict[str, Any]) -> None:
         raise ValueError(
             f"physics_hz ({args['physics_hz']}) must be a positive multiple of control_hz ({args['control_hz']})"
         )
+    if args["reset_yaw"] > 0 and args["legs"] != 2:
+        raise ValueError(f"reset_yaw ({args['reset_yaw']}) needs legs=2: the planar robot cannot turn; use 0")
     if args["render_mode"] == "human" and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
         # PyBullet's GUI would end the whole process with "cannot connect to X server"
         raise ValueError("render_mode='human' needs a display and DISPLAY is not set; use 'rgb_array' instead")
@@ -191,7 +194,7 @@ def resolved_config(args: dict[str, Any]) -> dict[str, Any]:
 ENV_ARGS = tuple(_ARG_RULES)
 
 # Start options that belong to training only: a jump test (evaluate.py) starts every robot standing.
-TEST_START = {"reset_drop_height": 0.0, "randomize_dynamics": 0.0}
+TEST_START = {"reset_drop_height": 0.0, "reset_yaw": 0.0, "randomize_dynamics": 0.0}
 
 
 class RangerJumpEnv(gym.Env):
@@ -275,7 +278,8 @@ class RangerJumpEnv(gym.Env):
     The standing pose `init_pose_deg` (HFE, KFE, APD; HAA 0) with the feet flat on the ground,
     every joint angle perturbed by U(-reset_noise, reset_noise) rad from `self.np_random`,
     zero velocity. h = 0 in the unperturbed pose. With `reset_drop_height` > 0 the robot then
-    starts U(0, reset_drop_height) m higher, at rest (`TEST_START` undoes this for jump tests).
+    starts U(0, reset_drop_height) m higher, at rest, and with `reset_yaw` > 0 (two legs) its pelvis
+    faces U(-reset_yaw, reset_yaw) degrees away from d (`TEST_START` undoes both for jump tests).
 
     ## Episode End
     Termination (a fall, eq. (6)): h < h_min, or a knee (KFE joint) lower than h_kmin above the
@@ -323,6 +327,9 @@ class RangerJumpEnv(gym.Env):
     | reset_noise | 0.02 | joint-angle noise at reset [rad]; the pelvis is then moved so the feet touch the ground |
     | reset_drop_height | 0.0 | training starts: the feet start U(0, this) m above the ground, at rest, so that |
     |                   |     | landings are practised before jumps are learned [m]; jump tests always start standing |
+    | reset_yaw | 0.0 | training starts (two legs): the pelvis faces U(-this, this) [deg] away from d, so that |
+    |           |     | the states of a jump that has turned are practised, which a 10-s episode that starts |
+    |           |     | facing d seldom reaches; jump tests always start facing d |
     | solver_iterations | 10 | PyBullet solver iterations (its default is 50; with rotor inertia the jumps |
     |                   |    | change by < 1 % between 5 and 100) |
     | max_joint_velocity | 200.0 | PyBullet's joint-speed clamp [rad/s] (its default is 100) |
@@ -370,6 +377,7 @@ class RangerJumpEnv(gym.Env):
         init_pose_deg: tuple[float, float, float] = STANDING_POSE_DEG,
         reset_noise: float = 0.02,
         reset_drop_height: float = 0.0,
+        reset_yaw: float = 0.0,
         solver_iterations: int = 10,
         max_joint_velocity: float = 200.0,
         motor_no_load_speed: float | None = 30.0,
@@ -406,6 +414,7 @@ class RangerJumpEnv(gym.Env):
         self.h_kmin = h_kmin
         self.reset_noise = reset_noise
         self.reset_drop_height = float(reset_drop_height)
+        self.reset_yaw = float(reset_yaw)
         self.render_size = tuple(render_size)
         self.motor_no_load_speed = motor_no_load_speed
         self.motor_strength = float(motor_strength)
@@ -604,6 +613,10 @@ class RangerJumpEnv(gym.Env):
         self._rest_on_ground()
         if self.reset_drop_height > 0:  # a landing to practise: start in the air, at rest (no draw when 0)
             self._set_base(self._base_z() + self.np_random.uniform(0.0, self.reset_drop_height))
+        if self.reset_yaw > 0:  # a turned start, about the pelvis' vertical axis (no draw when 0)
+            yaw = math.radians(self.np_random.uniform(-self.reset_yaw, self.reset_yaw))
+            pos = pb.getBasePositionAndOrientation(self._robot, **self._c)[0]
+            pb.resetBasePositionAndOrientation(self._robot, pos, pb.getQuaternionFromEuler((0, 0, yaw)), **self._c)
         pb.performCollisionDetection(**self._c)  # contacts of the new pose, not the last step's
         self._torques = [0.0] * len(self._joints)
         self._steps = 0

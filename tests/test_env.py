@@ -373,6 +373,23 @@ def test_drop_start_puts_the_feet_in_the_air_at_rest(legs):
     env.close()
 
 
+def test_turned_start_faces_away_from_d_on_its_feet():
+    env = RangerJumpEnv(legs=2, reset_yaw=30.0)
+    yaws = []
+    for seed in range(8):
+        obs, info = env.reset(seed=seed)
+        yaws.append(math.degrees(info["yaw"]))
+        assert obs[env.layout["theta_d"]][0] == pytest.approx(info["yaw"], abs=1e-6)  # observed as theta_d
+        assert info["foot_clearance"] == pytest.approx(0.0, abs=1e-6)  # turned about the vertical: still standing
+        assert np.abs(obs[env.layout["p_dot"]]).max() < 1e-9
+    assert max(abs(y) for y in yaws) <= 30.0 and np.ptp(yaws) > 15.0
+    assert [math.degrees(env.reset(seed=seed)[1]["yaw"]) for seed in range(8)] == yaws  # the env's generator
+    env.close()
+    plain = RangerJumpEnv(legs=2)
+    assert abs(plain.reset(seed=0)[1]["yaw"]) < 1e-3  # 0: faces d, and no draw
+    plain.close()
+
+
 def test_limp_robot_falls_and_is_penalised():
     env = RangerJumpEnv(legs=1, p_fall=7.0)
     env.reset(seed=0)
@@ -474,6 +491,8 @@ def test_reset_restores_the_same_start():
         ({"obs_noise": -0.1}, "obs_noise must be"),
         ({"solver_iterations": 2.5}, "solver_iterations must be"),
         ({"reset_drop_height": 2.0}, r"reset_drop_height must be a finite number in \[0, 1\]"),
+        ({"reset_yaw": -5.0}, r"reset_yaw must be a number in \[0, 180\]"),
+        ({"reset_yaw": 10.0}, "reset_yaw .* needs legs=2"),
         ({"randomize_dynamics": 1.0}, r"randomize_dynamics must be a finite fraction in \[0, 1\)"),
         ({"h_stimulus": "high"}, "h_stimulus must be None"),
     ],

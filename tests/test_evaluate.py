@@ -158,6 +158,10 @@ def test_jump_tests_start_standing_whatever_the_training_start() -> None:
     randomized = evaluate.jump_test(still, 1, 50.0, 0.5, {"reset_drop_height": 0.0, "randomize_dynamics": 0.5})
     assert dropped == standing == randomized and standing["max_foot_clearance"] < 0.01
     env.close()
+    env = evaluate.RangerJumpEnv(legs=2)
+    facing = evaluate.jump_test(still, 2, 50.0, 0.5, {"reset_yaw": 0.0})
+    assert evaluate.jump_test(still, 2, 50.0, 0.5, {"reset_yaw": 40.0}) == facing  # starts facing d
+    env.close()
 
 
 def test_command_line_errors_are_one_line(capsys: pytest.CaptureFixture[str]) -> None:
