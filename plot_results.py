@@ -183,8 +183,9 @@ def run_settings(config: dict[str, Any]) -> tuple[tuple[str, str], ...]:
     """The other settings of a run as sorted (name, value) pairs; env_kwargs are spread out. Numbers
     compare by value: 20 and 20.0 are one setting."""
     if isinstance(config.get("ppo"), dict) and isinstance(config.get("env_config"), dict):
-        # the trainer wrote its learning settings and the resolved env apart: compare exactly those
-        out = {**config["ppo"], **{k: v for k, v in config["env_config"].items() if k != "render_size"}}
+        # the trainer wrote its learning settings and the resolved env apart: compare exactly those, with
+        # the env arguments a run predates at their defaults (as a resumed run keeps them)
+        out = {**config["ppo"], **{k: v for k, v in _full_env_config(config).items() if k != "render_size"}}
         out["switch_env_kwargs"] = config.get("switch_env_kwargs", {})  # the reward from the switch on
         return tuple(sorted((k, json.dumps(_canonical(v), sort_keys=True)) for k, v in out.items()))
     # older configs: every flag but those that only say where or how fast a run went
@@ -198,6 +199,15 @@ def run_settings(config: dict[str, Any]) -> tuple[tuple[str, str], ...]:
     if isinstance(env_kwargs, dict):
         out.update(env_kwargs)
     return tuple(sorted((k, json.dumps(_canonical(v), sort_keys=True)) for k, v in out.items()))
+
+
+def _full_env_config(config: dict[str, Any]) -> dict[str, Any]:
+    """config.json's env_config with every env argument added since the run was made at its default."""
+    from ranger_env import resolved_config  # here, not at the top: only configs that have an env_config need it
+
+    env = config["env_config"]
+    full = resolved_config({**env, "legs": config.get("legs", 1)})
+    return {k: v for k, v in full.items() if k in env or k not in ("legs", "torque_limit", "render_mode")}
 
 
 def _number(config: dict[str, Any], key: str) -> float:

@@ -395,6 +395,18 @@ def test_a_setting_written_as_20_and_as_20_0_is_one_experiment(tmp_path: Path) -
     assert ("soft_gates", "true") in pr.run_settings(json.loads((tmp_path / "a" / "config.json").read_text()))
 
 
+def test_an_env_argument_a_run_predates_counts_at_its_default(tmp_path: Path) -> None:
+    for name, seed, env in (("old", 1, {"k_h": 100.0}), ("new", 2, {"k_h": 100.0, "reset_yaw": 0.0}),
+                            ("turned", 3, {"k_h": 100.0, "reset_yaw": 30.0})):  # fmt: skip
+        folder = write_run(tmp_path / name, legs=2, t_a=100.0, seed=seed)
+        config = json.loads((folder / "config.json").read_text())
+        config.update(ppo={"learning_rate": 3e-4}, env_config=env)
+        (folder / "config.json").write_text(json.dumps(config))
+    groups = pr.group_runs(pr.load_runs(tmp_path))
+    assert sorted(sorted(r.name for r in runs) for runs in groups.values()) == [["new", "old"], ["turned"]]
+    assert {e.variant for e in groups} == {"reset_yaw=0", "reset_yaw=30"}
+
+
 def test_same_limits_with_another_stage_length_get_their_own_label(tmp_path: Path) -> None:
     for name, steps in (("a", 3 * M), ("b", 3 * M), ("c", 10 * M)):
         write_run(tmp_path / name, t_e=100.0, t_a=50.0, curriculum_steps=steps, seed=ord(name))
