@@ -203,11 +203,10 @@ def run_settings(config: dict[str, Any]) -> tuple[tuple[str, str], ...]:
 
 def _full_env_config(config: dict[str, Any]) -> dict[str, Any]:
     """config.json's env_config with every env argument added since the run was made at its default."""
-    from ranger_env import resolved_config  # here, not at the top: only configs that have an env_config need it
+    from ranger_env import NOT_ENV_KWARGS, resolved_config  # here: only configs with an env_config need it
 
-    env = config["env_config"]
-    full = resolved_config({**env, "legs": config.get("legs", 1)})
-    return {k: v for k, v in full.items() if k in env or k not in ("legs", "torque_limit", "render_mode")}
+    full = resolved_config({**config["env_config"], "legs": config.get("legs", 1)})
+    return {k: v for k, v in full.items() if k not in NOT_ENV_KWARGS}
 
 
 def _number(config: dict[str, Any], key: str) -> float:

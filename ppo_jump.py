@@ -38,7 +38,15 @@ import torch.nn as nn
 import tyro
 
 from evaluate import describe_jump_test, jump_test
-from ranger_env import ENV_ARGS, REWARD_ARGS, REWARD_TERMS, RangerJumpEnv, check_env_args, resolved_config
+from ranger_env import (
+    ENV_ARGS,
+    NOT_ENV_KWARGS,
+    REWARD_ARGS,
+    REWARD_TERMS,
+    RangerJumpEnv,
+    check_env_args,
+    resolved_config,
+)
 
 
 @dataclass
@@ -385,7 +393,6 @@ def check_args(args: Args) -> dict[str, Any]:
     return env_kwargs
 
 
-NOT_ENV_KWARGS = ("legs", "torque_limit", "render_mode")  # set by the trainer and the jump test themselves
 
 
 def _json_object(text: str, flag: str, example: str) -> dict[str, Any]:

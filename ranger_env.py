@@ -192,6 +192,8 @@ def resolved_config(args: dict[str, Any]) -> dict[str, Any]:
 
 
 ENV_ARGS = tuple(_ARG_RULES)
+# Arguments the trainer and the jump test set themselves: a run's recorded env config leaves them out.
+NOT_ENV_KWARGS = ("legs", "torque_limit", "render_mode")
 
 # Start options that belong to training only: a jump test (evaluate.py) starts every robot standing.
 TEST_START = {"reset_drop_height": 0.0, "reset_yaw": 0.0, "randomize_dynamics": 0.0}
