@@ -1,6 +1,7 @@
 """Evaluation of a trained policy: the paper's jump test, robustness report, filmstrip, GIF, GUI replay.
 
     python evaluate.py jump-test CKPT [--seeds 10] [--gui] [--gif jump.gif]   # the 30-s jump test (Sect. 5)
+    python evaluate.py jump-test CKPT --seeds 10 --env-kwargs '{"physics_hz": 3000}'  # ... in another world
     python evaluate.py robustness CKPT       # finer solves and perturbed worlds, into the run folder
     python evaluate.py filmstrip CKPT --out strip.png [--gif jump.gif]        # Fig. 5/7-style snapshots
     python evaluate.py switch CKPT --to 50   # what a curriculum switch does to the policy's torque inputs
@@ -555,6 +556,26 @@ class JumpTestArgs:
     """watch it in the PyBullet GUI"""
     gif: Path | None = None
     """save the test as a GIF here"""
+    env_kwargs: str = "{}"
+    """JSON object of env settings that replace the trained ones for this test, to probe a policy in a
+    world it was not trained in: e.g. '{"physics_hz": 3000}', '{"solver_iterations": 20}', '{"friction": 0.8}'"""
+
+
+def changed_env(env_config: dict[str, Any], legs: int, torque_limit: float, text: str) -> dict[str, Any]:
+    """`env_config` with the settings of the JSON object `text` replaced, each checked by the env's rules."""
+    import ppo_jump
+    from ranger_env import check_env_args, resolved_config
+
+    try:
+        overrides = ppo_jump.parse_env_kwargs(text)
+    except ppo_jump.UsageError as e:
+        raise UsageError(str(e)) from None
+    changed = {**env_config, **overrides}
+    try:
+        check_env_args(resolved_config({"legs": legs, "torque_limit": torque_limit, **changed}))
+    except ValueError as e:
+        raise UsageError(f"--env-kwargs: {e}") from None
+    return changed
 
 
 def run_jump_test_command(args: JumpTestArgs) -> int:
@@ -562,6 +583,7 @@ def run_jump_test_command(args: JumpTestArgs) -> int:
     if args.seeds < 0 or (args.seeds and (args.gui or args.gif)):
         raise UsageError(f"--seeds must be >= 0 and goes without --gui and --gif, got {args.seeds}")
     act, cfg, env_config = _policy(args.checkpoint)
+    env_config = changed_env(env_config, cfg["legs"], cfg["t_a"], args.env_kwargs)
     if args.seeds:
         results = []
         for seed in range(args.seeds):

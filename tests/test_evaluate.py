@@ -173,6 +173,26 @@ def test_command_line_errors_are_one_line(capsys: pytest.CaptureFixture[str]) ->
     assert "--seconds" in capsys.readouterr().err
 
 
+def test_jump_test_env_kwargs_replace_the_trained_settings(monkeypatch: pytest.MonkeyPatch,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    jump = str(ROOT / "results" / "bounds" / "bound_1leg_100.json")  # an open-loop jump replays like a checkpoint
+    _, _, trained = evaluate._policy(Path(jump))
+    seen, real = [], evaluate.jump_test
+    monkeypatch.setattr(evaluate, "jump_test", lambda *a, **kw: seen.append(a[4]) or real(*a, **kw))
+    args = ["jump-test", jump, "--seconds", "0.2", "--env-kwargs", '{"physics_hz": 3000, "friction": 0.8}']
+    assert evaluate.main(args) == 0
+    assert seen == [{**trained, "physics_hz": 3000, "friction": 0.8}]
+    assert trained["physics_hz"] != 3000 and trained["friction"] != 0.8
+    capsys.readouterr()
+    for text, message in [('{"physics_hz": 3001}', "physics_hz (3001) must be a positive multiple of control_hz"),
+                          ('{"friction": -1}', "friction must be"), ('{"legs": 2}', "unknown argument(s) ['legs']"),
+                          ("[3000]", "must be a JSON object")]:
+        assert evaluate.main(["jump-test", jump, "--env-kwargs", text]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+    assert len(seen) == 1
+
+
 def posed_trace(rpy: np.ndarray, xy: np.ndarray) -> evaluate.Trace:
     heights = two_jumps(len(rpy) - 1)
     return evaluate.Trace(0.0, heights, heights, heights > 0, False, pelvis_xy=xy, pelvis_rpy=rpy)
