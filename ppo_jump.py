@@ -481,6 +481,9 @@ def resume_settings(args: Args, saved: dict[str, Any], global_step: int | None =
             default = {}
         else:
             default = getattr(defaults, f.name)
+        added = TRAIN_ENV_DEFAULTS.get(saved.get("legs"), {})
+        if f.name == "env_kwargs" and given != old and {**added, **given} == old:
+            given = old  # the run's own --env-kwargs, to which its first start added the robot's TRAIN_ENV_DEFAULTS
         if f.name == "total_timesteps" and given != default and given > old:  # a longer run: allowed, recorded
             print(f"extending the run from {old:,} to {given:,} steps; the learning-rate schedule is stretched over "
                   "the new length from here on (recorded in config.json)", flush=True)  # fmt: skip

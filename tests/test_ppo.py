@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -174,6 +175,15 @@ def test_two_legged_defaults_are_resolved_and_recorded(tmp_path):
                                      env_kwargs='{"randomize_dynamics": 0.05, "k_h": 40}', anneal_lr_to=1.0))
     config = json.loads((given / "config.json").read_text())
     assert config["env_kwargs"] == {"randomize_dynamics": 0.05, "k_h": 40} and config["ppo"]["anneal_lr_to"] == 1.0
+    # the same command resumes: --env-kwargs is the one given, before the robot's defaults were added to it
+    some = dict(legs=2, total_timesteps=512, save_every=512, run_name="some", env_kwargs='{"k_h": 40}')
+    ppo_jump.train(tiny_args(tmp_path, **some))
+    ppo_jump.train(tiny_args(tmp_path, **{**some, "total_timesteps": 1024}, resume=True))
+    config = json.loads((tmp_path / "some" / "config.json").read_text())
+    assert config["env_kwargs"] == {"randomize_dynamics": 0.15, "k_h": 40} and len(config["resumed"]) == 1
+    with pytest.raises(ppo_jump.UsageError, match=re.escape("--env-kwargs is {'k_h': 50} but the run was made with")):
+        ppo_jump.train(tiny_args(tmp_path, **{**some, "total_timesteps": 1024, "env_kwargs": '{"k_h": 50}'},
+                                 resume=True))  # fmt: skip
 
 
 def test_a_run_saved_before_a_setting_existed_resumes_without_it(tmp_path, capsys):
