@@ -564,17 +564,12 @@ class JumpTestArgs:
 def changed_env(env_config: dict[str, Any], legs: int, torque_limit: float, text: str) -> dict[str, Any]:
     """`env_config` with the settings of the JSON object `text` replaced, each checked by the env's rules."""
     import ppo_jump
-    from ranger_env import check_env_args, resolved_config
 
     try:
-        overrides = ppo_jump.parse_env_kwargs(text)
+        changed = {**env_config, **ppo_jump.parse_env_kwargs(text)}
+        ppo_jump.full_env_config(legs, torque_limit, changed)  # checks every value as a new run's --env-kwargs
     except ppo_jump.UsageError as e:
         raise UsageError(str(e)) from None
-    changed = {**env_config, **overrides}
-    try:
-        check_env_args(resolved_config({"legs": legs, "torque_limit": torque_limit, **changed}))
-    except ValueError as e:
-        raise UsageError(f"--env-kwargs: {e}") from None
     return changed
 
 

@@ -393,8 +393,6 @@ def check_args(args: Args) -> dict[str, Any]:
     return env_kwargs
 
 
-
-
 def _json_object(text: str, flag: str, example: str) -> dict[str, Any]:
     """A flag's JSON object, or a one-line UsageError saying what is wrong."""
     try:
@@ -475,15 +473,14 @@ def resume_settings(args: Args, saved: dict[str, Any], global_step: int | None =
             continue
         given, old = getattr(args, f.name), saved.get(f.name, SETTINGS_BEFORE_THEY_EXISTED.get(f.name))
         if f.name in JSON_FLAGS:  # saved parsed, given as JSON text
-            parse = JSON_FLAGS[f.name]
+            parse, text = JSON_FLAGS[f.name], given
             old = old if isinstance(old, dict) else parse(old)
             given = old if given == "auto" else parse(given)
+            if f.name == "env_kwargs" and given != old and parse(resolved_env_kwargs(saved["legs"], text)) == old:
+                given = old  # the run's own flag, to which its first start added the robot's TRAIN_ENV_DEFAULTS
             default = {}
         else:
             default = getattr(defaults, f.name)
-        added = TRAIN_ENV_DEFAULTS.get(saved.get("legs"), {})
-        if f.name == "env_kwargs" and given != old and {**added, **given} == old:
-            given = old  # the run's own --env-kwargs, to which its first start added the robot's TRAIN_ENV_DEFAULTS
         if f.name == "total_timesteps" and given != default and given > old:  # a longer run: allowed, recorded
             print(f"extending the run from {old:,} to {given:,} steps; the learning-rate schedule is stretched over "
                   "the new length from here on (recorded in config.json)", flush=True)  # fmt: skip
