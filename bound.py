@@ -16,7 +16,7 @@ That crouch cannot express the jump PPO finds, a drop jump: the knee goes limp f
 second of free fall, then the leg pushes at full extension. So a restart may also start from a
 trained policy (`--start-from CKPT`): the actions its first jump takes from reset seed 0, replayed
 open-loop (the simulation is deterministic, so they repeat that jump exactly), which CMA-ES then
-changes by `SEQUENCE_KNOTS` piecewise-linear offsets per action over the first `SEQUENCE_SECONDS`.
+changes by piecewise-linear offsets per action over the first `SEQUENCE_SECONDS` (`--sequence-seconds`).
 Such a restart never scores below the policy's own first jump (its first evaluation). Several
 restarts that agree (from random starts, or from the policies of different training seeds) say
 that the optimum is not a lucky one; the best of them is "the bound": not a physical upper limit,
@@ -69,11 +69,14 @@ SCRIPTED_PARAMS = {
 WINDOW_SECONDS = 2.5  # the jump must have landed, and not fallen, by then
 AGREEMENT = 0.03  # a good bound: at least 3 restarts within this fraction of the best
 FALL_PENALTY = 1.0  # m: a jump that falls, or has not landed, scores its apex minus this
-# A restart from a policy: CMA-ES offsets its actions by this many hat functions per action, evenly
-# spaced over the first SEQUENCE_SECONDS (the jump and its landing; afterwards the policy's actions
-# stay as they were), starting from steps of SEQUENCE_SIGMA (actions are in [-1, 1]).
-SEQUENCE_KNOTS = 8
+# A restart from a policy: CMA-ES offsets its actions by hat functions, one per action every
+# SEQUENCE_SPACING seconds over the first SEQUENCE_SECONDS (the jump and its landing; afterwards the
+# policy's actions stay as they were), starting from steps of SEQUENCE_SIGMA (actions are in [-1, 1]).
+# --sequence-seconds changes the stretch (the knots keep their spacing): a jump near 1 m lands after
+# about 1.2 s, and then its recovery until the end of the window needs offsets too.
 SEQUENCE_SECONDS = 1.5
+SEQUENCE_KNOTS = 8  # over SEQUENCE_SECONDS
+SEQUENCE_SPACING = SEQUENCE_SECONDS / (SEQUENCE_KNOTS - 1)
 SEQUENCE_SIGMA = 0.1
 
 
@@ -201,27 +204,32 @@ def policy_actions(checkpoint: str | Path, legs: int, torque_limit: float, env_c
     return np.array(taken + [taken[-1]] * (steps - len(taken)))
 
 
-def sequence_basis(steps: int, control_dt: float) -> np.ndarray:
-    """(steps, SEQUENCE_KNOTS): hat functions of the knots evenly spaced over the first SEQUENCE_SECONDS."""
-    last = min(steps - 1, int(round(SEQUENCE_SECONDS / control_dt)))
-    knots = np.linspace(0.0, last, SEQUENCE_KNOTS)
+def sequence_knots(seconds: float) -> int:
+    """How many knots cover the first `seconds` at SEQUENCE_SPACING (SEQUENCE_KNOTS for SEQUENCE_SECONDS)."""
+    return max(2, int(round(seconds / SEQUENCE_SPACING)) + 1)
+
+
+def sequence_basis(steps: int, control_dt: float, seconds: float = SEQUENCE_SECONDS) -> np.ndarray:
+    """(steps, knots): hat functions of the knots evenly spaced over the first `seconds`."""
+    last = min(steps - 1, int(round(seconds / control_dt)))
+    knots = np.linspace(0.0, last, sequence_knots(seconds))
     k = np.arange(steps)[:, None]
     return np.clip(1.0 - np.abs(k - knots[None, :]) / (knots[1] - knots[0]), 0.0, None) * (k <= last)
 
 
 def optimise_from(start: np.ndarray, start_result: dict[str, float], legs: int, torque_limit: float,
                   env_config: dict[str, Any], seed: int, max_evals: int, popsize: int | None = None,
-                  log=None) -> dict[str, Any]:  # fmt: skip
-    """One CMA-ES run from a sequence of actions (a policy's), whose evaluate_jump is `start_result`: its best
-    jump and convergence curve."""
+                  log=None, seconds: float = SEQUENCE_SECONDS) -> dict[str, Any]:  # fmt: skip
+    """One CMA-ES run from a sequence of actions (a policy's), whose evaluate_jump is `start_result`, offset over
+    its first `seconds`: its best jump and convergence curve."""
     env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_config)
-    basis = sequence_basis(len(start), env.control_dt)
+    basis = sequence_basis(len(start), env.control_dt, seconds)
     env.close()
 
     def actions(x: Any) -> np.ndarray:
-        return np.clip(start + basis @ np.asarray(x).reshape(SEQUENCE_KNOTS, start.shape[1]), -1.0, 1.0)
+        return np.clip(start + basis @ np.asarray(x).reshape(basis.shape[1], start.shape[1]), -1.0, 1.0)
 
-    return _search(np.zeros(SEQUENCE_KNOTS * start.shape[1]), SEQUENCE_SIGMA, None, actions,
+    return _search(np.zeros(basis.shape[1] * start.shape[1]), SEQUENCE_SIGMA, None, actions,
                    lambda _x, jump: {"actions": jump.tolist()}, legs, torque_limit, env_config, seed, max_evals,
                    popsize, log, start_result)  # fmt: skip
 
@@ -265,7 +273,7 @@ def _search(x0: np.ndarray, sigma: float, bounds: list[float] | None, jump_of, k
 
 
 def _restart(job: tuple) -> dict[str, Any]:
-    legs, torque_limit, env_config, seed, max_evals, popsize, start = job
+    legs, torque_limit, env_config, seed, max_evals, popsize, start, seconds = job
     log = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
     if start is None:
         return {**optimise(legs, torque_limit, env_config, seed, max_evals, popsize, log), "start": "random"}
@@ -273,8 +281,9 @@ def _restart(job: tuple) -> dict[str, Any]:
     first = evaluate_jump(actions, legs, torque_limit, env_config)
     log(f"restart {seed}: the first jump of {start}, replayed open-loop: {first['apex']:.3f} m "
         f"({'landed' if first['landed'] else 'not landed'})")  # fmt: skip
-    run = optimise_from(actions, first, legs, torque_limit, env_config, seed, max_evals, popsize, log)
-    return {**run, "start": str(start), "start_apex": first["apex"], "start_landed": first["landed"]}
+    run = optimise_from(actions, first, legs, torque_limit, env_config, seed, max_evals, popsize, log, seconds)
+    return {**run, "start": str(start), "start_apex": first["apex"], "start_landed": first["landed"],
+            "sequence_seconds": seconds}  # fmt: skip
 
 
 # ============================================================================ files
@@ -312,7 +321,10 @@ class OptimiseArgs:
     --more)"""
     start_from: tuple[Path, ...] = ()
     """checkpoints of trained policies of this robot: one more restart from each, from the actions of its
-    first jump (reset seed 0, at this torque limit), offset by CMA-ES over the first SEQUENCE_SECONDS"""
+    first jump (reset seed 0, at this torque limit), offset by CMA-ES over the first --sequence-seconds"""
+    sequence_seconds: float = SEQUENCE_SECONDS
+    """restarts from a policy: the stretch of its actions CMA-ES offsets [s], knots every SEQUENCE_SPACING
+    (0.21 s); up to the whole window, WINDOW_SECONDS (2.5 s), so that the landing's recovery can change too"""
     max_evals: int = 1200
     """evaluations (simulated jumps) per restart"""
     popsize: int | None = None
@@ -377,6 +389,9 @@ def run_optimise(args: OptimiseArgs) -> int:
             raise UsageError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
     if args.restarts < 0 or args.restarts + len(args.start_from) < 1:
         raise UsageError(f"--restarts must be >= 0, and >= 1 without --start-from, got {args.restarts}")
+    if not (math.isfinite(args.sequence_seconds) and SEQUENCE_SPACING <= args.sequence_seconds <= WINDOW_SECONDS):
+        raise UsageError(f"--sequence-seconds must be in [{SEQUENCE_SPACING:.2f}, {WINDOW_SECONDS}] s (the window), "
+                         f"got {args.sequence_seconds}")  # fmt: skip
     for ckpt in args.start_from:
         if not Path(ckpt).is_file():
             raise UsageError(f"--start-from: checkpoint {ckpt} does not exist")
@@ -396,8 +411,8 @@ def run_optimise(args: OptimiseArgs) -> int:
     first = max((r["seed"] for r in previous["restarts"]), default=-1) + 1
     start = time.time()
     starts = [None] * args.restarts + [str(c) for c in args.start_from]
-    jobs = [(args.legs, args.torque_limit, env_config, first + i, args.max_evals, args.popsize, start)
-            for i, start in enumerate(starts)]  # fmt: skip
+    jobs = [(args.legs, args.torque_limit, env_config, first + i, args.max_evals, args.popsize, start,
+             args.sequence_seconds) for i, start in enumerate(starts)]  # fmt: skip
     if args.jobs > 1:
         with mp.get_context("spawn").Pool(min(args.jobs, len(jobs))) as pool:
             runs = pool.map(_restart, jobs)
@@ -406,7 +421,7 @@ def run_optimise(args: OptimiseArgs) -> int:
     records = previous["restarts"] + [
         {"seed": r["seed"], "start": r["start"], "apex": r["best"]["apex"], "landed": r["best"]["landed"],
          **{k: r["best"][k] for k in ("x", "actions") if k in r["best"]},
-         **{k: r[k] for k in ("start_apex", "start_landed") if k in r},
+         **{k: r[k] for k in ("start_apex", "start_landed", "sequence_seconds") if k in r},
          "evaluations": r["evaluations"], "wall_seconds": r["wall_seconds"], "curve": r["curve"]}
         for r in runs
     ]  # fmt: skip
@@ -476,9 +491,13 @@ def run_replay(args: ReplayArgs) -> int:
 
 def _start_label(restart: dict[str, Any]) -> str:
     """" (from PARENT/RUN)" for a restart from a policy (the run folder of its checkpoint, and the folder that
-    holds that); "" for a random one."""
+    holds that), with ", offsets over N s" where that was not SEQUENCE_SECONDS; "" for a random one."""
     start = restart.get("start", "random")
-    return "" if start == "random" else f" (from {'/'.join(Path(start).parts[-4:-2]) or start})"
+    if start == "random":
+        return ""
+    seconds = restart.get("sequence_seconds", SEQUENCE_SECONDS)
+    longer = "" if seconds == SEQUENCE_SECONDS else f", offsets over {seconds:g} s"
+    return f" (from {'/'.join(Path(start).parts[-4:-2]) or start}{longer})"
 
 
 def summary_lines(folder: Path) -> list[str]:

@@ -60,9 +60,20 @@ def test_a_tiny_optimisation_improves_on_its_start_and_replays(tmp_path):
 
 def test_bad_input_is_one_line():
     for flags, text in ((["optimise", "--legs", "3"], "--legs"), (["optimise", "--max-evals", "0"], "--max-evals"),
-                        (["replay", "nope.json"], "does not exist"), (["frobnicate"], "first argument")):  # fmt: skip
+                        (["replay", "nope.json"], "does not exist"), (["frobnicate"], "first argument"),
+                        (["optimise", "--sequence-seconds", "3"], "--sequence-seconds")):  # fmt: skip
         r = subprocess.run([sys.executable, str(ROOT / "bound.py"), *flags], capture_output=True, text=True, cwd=ROOT)
         assert r.returncode == 2 and text in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_the_offsets_cover_the_stretch_asked_for_and_no_more():
+    steps, dt = 125, 0.02  # the 2.5-s window at 50 Hz
+    short = bound.sequence_basis(steps, dt)  # the default: 8 knots over the first 1.5 s
+    assert short.shape == (steps, bound.SEQUENCE_KNOTS)
+    assert short[76:].sum() == 0 and short[:76].sum(axis=1).min() > 0.99  # the last knot at 1.5 s, step 75
+    whole = bound.sequence_basis(steps, dt, bound.WINDOW_SECONDS)  # the whole window, knots as far apart
+    assert whole.shape[1] == 13 and whole.sum(axis=1).min() > 0.99
+    assert np.allclose(whole.sum(axis=1), 1.0)  # hat functions: a constant offset is expressible everywhere
 
 
 def test_more_restarts_add_to_the_file(tmp_path):
