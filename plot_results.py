@@ -509,8 +509,9 @@ def draw_bounds(ax: Axes, legs: int, limits: Iterable[float], bounds: dict[tuple
 
 def plot_bound_convergence(bound_files: Sequence[dict[str, Any]], out_dir: Path) -> list[Path]:
     """`bound_convergence`: per robot and torque limit, the best landed apex of each CMA-ES restart over
-    its evaluations (restarts from a trained policy in colour, from random starts in grey) and the bound.
-    Files without restarts (hand-written bounds) are left out."""
+    its evaluations and the bound. Restarts from a trained policy that end within 3 % of the bound are in
+    colour, one per start (named in the legend); the other restarts from policies are thin and blue, those from
+    random starts grey. Files without restarts (hand-written bounds) are left out."""
     bound_files = [d for d in bound_files if d.get("restarts")]
     if not bound_files:
         return []
@@ -519,17 +520,26 @@ def plot_bound_convergence(bound_files: Sequence[dict[str, Any]], out_dir: Path)
     fig, axes = new_figure((630 * ncols, 480 * nrows + 45), FIG6_DPI, nrows, ncols, sharex=False)
     axes = np.atleast_1d(axes).ravel()
     for ax, d in zip(axes, bound_files):
-        policy_index = 0
+        agree_at = (1 - 0.03) * float(d["apex"])
+        colours: dict[str, str] = {}  # start run -> its colour
+        labelled = set()
         for r in d["restarts"]:
             curve = r.get("curve") or []
             evals = np.array([c["evaluations"] for c in curve], dtype=float)
             apex = np.array([np.nan if c.get("best_apex") is None else c["best_apex"] for c in curve], dtype=float)
             if r.get("start", "random") == "random":
-                ax.plot(evals, apex, color="0.6", linewidth=0.9)
+                style = {"color": "0.6", "linewidth": 0.9, "label": "from random crouch jumps"}
+            elif r.get("landed") and float(r["apex"]) >= agree_at:
+                run = "/".join(Path(r["start"]).parts[-4:-2]) or str(r["start"])
+                colour = colours.setdefault(run, f"C{len(colours) % 10}")
+                style = {"color": colour, "linewidth": 1.6, "label": f"from {run}"}
             else:
-                label = "/".join(Path(r["start"]).parts[-4:-2]) or str(r["start"])
-                ax.plot(evals, apex, color=f"C{policy_index}", linewidth=1.4, label=f"from {label}")
-                policy_index += 1
+                style = {"color": "tab:blue", "linewidth": 0.7, "alpha": 0.45,
+                         "label": "from other policies (not within 3 %)"}  # fmt: skip
+            if style["label"] in labelled:
+                style["label"] = "_nolegend_"
+            labelled.add(style["label"])
+            ax.plot(evals, apex, **style)
         within = d.get("restarts_within_3_percent", "-")
         ax.axhline(float(d["apex"]), color="k", linestyle="--", linewidth=1.0,
                    label=f"bound {float(d['apex']):.3f} m")  # fmt: skip
@@ -544,8 +554,9 @@ def plot_bound_convergence(bound_files: Sequence[dict[str, Any]], out_dir: Path)
         ax.set_visible(False)
     commits = sorted({c.strip()[:7] for d in bound_files  # a file added to with --more: "A, then B"
                       for c in str(d.get("git_commit", "?")).replace(", then ", ",").split(",")})
-    fig.text(0.005, 0.008, f"{len(bound_files)} bound files · commit {', '.join(commits)} · grey: restarts from "
-             "random crouch jumps; a gap: nothing landed yet", fontsize=8, color="0.35")  # fmt: skip
+    shown = f"commit {', '.join(commits)}" if len(commits) <= 6 else f"{len(commits)} commits (each file's git_commit)"
+    fig.text(0.005, 0.008, f"{len(bound_files)} bound files · {shown} · a gap: nothing landed yet", fontsize=8,
+             color="0.35")  # fmt: skip
     return save_figure(fig, out_dir, "bound_convergence")
 
 

@@ -474,8 +474,12 @@ def test_bound_files_give_a_convergence_figure_of_every_restart(tmp_path: Path) 
     (tmp_path / "bounds").mkdir()
     restarts = [{"seed": 0, "start": "random", "curve": [{"evaluations": 12, "best_apex": None},
                                                          {"evaluations": 24, "best_apex": 0.3}]},
-                {"seed": 1, "start": "results/x_s1/checkpoints/ckpt_1.pt",
-                 "curve": [{"evaluations": 1, "best_apex": 0.5}, {"evaluations": 13, "best_apex": 0.55}]}]  # fmt: skip
+                {"seed": 1, "start": "results/x_s1/checkpoints/ckpt_1.pt", "apex": 0.55, "landed": True,
+                 "curve": [{"evaluations": 1, "best_apex": 0.5}, {"evaluations": 13, "best_apex": 0.55}]},
+                {"seed": 2, "start": "results/x_s1/checkpoints/ckpt_2.pt", "apex": 0.54, "landed": True,
+                 "curve": [{"evaluations": 1, "best_apex": 0.52}, {"evaluations": 14, "best_apex": 0.54}]},
+                {"seed": 3, "start": "results/y_s1/checkpoints/ckpt_1.pt", "apex": 0.4, "landed": True,
+                 "curve": [{"evaluations": 1, "best_apex": 0.3}, {"evaluations": 15, "best_apex": 0.4}]}]  # fmt: skip
     for legs in (1, 2):
         (tmp_path / "bounds" / f"bound_{legs}leg_100.json").write_text(json.dumps(
             {"legs": legs, "torque_limit": 100.0, "apex": 0.55, "restarts": restarts, "restarts_within_3_percent": 1}))
@@ -497,9 +501,11 @@ def test_bound_files_give_a_convergence_figure_of_every_restart(tmp_path: Path) 
     finally:
         plt.Axes.plot = original
     assert (tmp_path / "figures" / "bound_convergence.png").is_file()
-    curves = [d for d in drawn if d[0] in ([12.0, 24.0], [1.0, 13.0])]
-    assert len(curves) == 4  # two restarts in each of two panels
-    assert curves[1][1] == [0.5, 0.55] and curves[1][2] == "from results/x_s1"
+    curves = [d for d in drawn if d[0] in ([12.0, 24.0], [1.0, 13.0], [1.0, 14.0], [1.0, 15.0])]
+    assert len(curves) == 8  # four restarts in each of two panels
+    assert curves[1][1] == [0.5, 0.55] and curves[1][2] == "from results/x_s1"  # within 3 % of the bound: named
+    assert curves[2][2] == "_nolegend_"  # the same start run again: one legend entry
+    assert curves[3][2] == "from other policies (not within 3 %)"  # 0.40 m of 0.55: not named
     assert math.isnan(curves[0][1][0]) and curves[0][1][1] == 0.3  # nothing landed yet: a gap
 
 
