@@ -515,12 +515,14 @@ def plot_bound_convergence(bound_files: Sequence[dict[str, Any]], out_dir: Path)
     bound_files = [d for d in bound_files if d.get("restarts")]
     if not bound_files:
         return []
+    from bound import AGREEMENT  # here: only a folder with bound files needs bound.py (and PyBullet)
+
     ncols = min(3, len(bound_files))
     nrows = math.ceil(len(bound_files) / ncols)
     fig, axes = new_figure((630 * ncols, 480 * nrows + 45), FIG6_DPI, nrows, ncols, sharex=False)
     axes = np.atleast_1d(axes).ravel()
     for ax, d in zip(axes, bound_files):
-        agree_at = (1 - 0.03) * float(d["apex"])
+        agree_at = (1 - AGREEMENT) * float(d["apex"])
         colours: dict[str, str] = {}  # start run -> its colour
         labelled = set()
         for r in d["restarts"]:
@@ -535,7 +537,7 @@ def plot_bound_convergence(bound_files: Sequence[dict[str, Any]], out_dir: Path)
                 style = {"color": colour, "linewidth": 1.6, "label": f"from {run}"}
             else:
                 style = {"color": "tab:blue", "linewidth": 0.7, "alpha": 0.45,
-                         "label": "from other policies (not within 3 %)"}  # fmt: skip
+                         "label": f"from other policies (not within {AGREEMENT * 100:g} %)"}  # fmt: skip
             if style["label"] in labelled:
                 style["label"] = "_nolegend_"
             labelled.add(style["label"])
