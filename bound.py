@@ -432,7 +432,7 @@ def run_optimise(args: OptimiseArgs) -> int:
     best = max((r for r in landed if "x" in r or "actions" in r), key=lambda r: r["apex"])
     apexes = [r["apex"] for r in landed]
     spread = (max(apexes) - min(apexes)) / max(apexes)
-    agree = sum(a >= (1 - AGREEMENT) * max(apexes) for a in apexes)  # restarts within 3 % of the best
+    agree = sum(agrees(a, max(apexes)) for a in apexes)  # restarts within 3 % of the best
     p = decode(np.array(best["x"])) if "x" in best else None
     jump = {"params": p, "x": best.get("x"), "actions": best.get("actions"), "start": best.get("start", "random")}
     scripted = evaluate_jump(SCRIPTED_PARAMS, args.legs, args.torque_limit, env_config)
@@ -489,6 +489,16 @@ def run_replay(args: ReplayArgs) -> int:
     return 0
 
 
+def start_run(start: str | Path) -> str:
+    """The run a policy restart started from: PARENT/RUN of its checkpoint's path (or the path itself)."""
+    return "/".join(Path(start).parts[-4:-2]) or str(start)
+
+
+def agrees(apex: float, best: float) -> bool:
+    """Whether a restart's apex is within AGREEMENT of the best one's."""
+    return apex >= (1 - AGREEMENT) * best
+
+
 def _start_label(restart: dict[str, Any]) -> str:
     """" (from PARENT/RUN)" for a restart from a policy (the run folder of its checkpoint, and the folder that
     holds that), with ", offsets over N s" where that was not SEQUENCE_SECONDS; "" for a random one."""
@@ -497,7 +507,7 @@ def _start_label(restart: dict[str, Any]) -> str:
         return ""
     seconds = restart.get("sequence_seconds", SEQUENCE_SECONDS)
     longer = "" if seconds == SEQUENCE_SECONDS else f", offsets over {seconds:g} s"
-    return f" (from {'/'.join(Path(start).parts[-4:-2]) or start}{longer})"
+    return f" (from {start_run(start)}{longer})"
 
 
 def summary_lines(folder: Path) -> list[str]:

@@ -515,14 +515,13 @@ def plot_bound_convergence(bound_files: Sequence[dict[str, Any]], out_dir: Path)
     bound_files = [d for d in bound_files if d.get("restarts")]
     if not bound_files:
         return []
-    from bound import AGREEMENT  # here: only a folder with bound files needs bound.py (and PyBullet)
+    from bound import AGREEMENT, agrees, start_run  # here: only a folder with bound files needs bound.py
 
     ncols = min(3, len(bound_files))
     nrows = math.ceil(len(bound_files) / ncols)
     fig, axes = new_figure((630 * ncols, 480 * nrows + 45), FIG6_DPI, nrows, ncols, sharex=False)
     axes = np.atleast_1d(axes).ravel()
     for ax, d in zip(axes, bound_files):
-        agree_at = (1 - AGREEMENT) * float(d["apex"])
         colours: dict[str, str] = {}  # start run -> its colour
         labelled = set()
         for r in d["restarts"]:
@@ -531,8 +530,8 @@ def plot_bound_convergence(bound_files: Sequence[dict[str, Any]], out_dir: Path)
             apex = np.array([np.nan if c.get("best_apex") is None else c["best_apex"] for c in curve], dtype=float)
             if r.get("start", "random") == "random":
                 style = {"color": "0.6", "linewidth": 0.9, "label": "from random crouch jumps"}
-            elif r.get("landed") and float(r["apex"]) >= agree_at:
-                run = "/".join(Path(r["start"]).parts[-4:-2]) or str(r["start"])
+            elif r.get("landed") and agrees(float(r["apex"]), float(d["apex"])):
+                run = start_run(r["start"])
                 colour = colours.setdefault(run, f"C{len(colours) % 10}")
                 style = {"color": colour, "linewidth": 1.6, "label": f"from {run}"}
             else:
