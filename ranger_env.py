@@ -120,6 +120,7 @@ _ARG_RULES = {
     "spot_radius": (lambda v: v is None or (_finite(v) and v > 0), "None (no gate) or a finite number > 0 [m]"),
     "drift_max": (lambda v: v is None or (_finite(v) and v > 0), "None (no gate) or a finite number > 0 [m/s]"),
     "soft_gates": (lambda v: isinstance(v, (bool, np.bool_)), "True or False"),
+    "soft_yaw": (lambda v: isinstance(v, (bool, np.bool_)), "True or False"),
     "p_fall": (lambda v: v is None or (_finite(v) and v >= 0), "None (the robot's default) or a finite number >= 0"),
     "h_min": (lambda v: _finite(v) and v < 0, "a finite number < 0 [m]"),
     "h_kmin": (lambda v: _finite(v) and v >= 0, "a finite number >= 0 [m]"),
@@ -171,8 +172,8 @@ ROBOT_DEFAULTS = {1: {"h_stimulus": 0.05, "p_fall": 100.0}, 2: {"h_stimulus": -0
 
 # The reward constants, which may change between two steps (set_reward_args): a reward that tightens at
 # a curriculum switch (ppo_jump.py --switch-env-kwargs).
-REWARD_ARGS = ("k_h", "h_stimulus", "h_penalty", "v_max", "yaw_max", "spot_radius", "drift_max", "soft_gates", "k_a",
-               "p_fall")
+REWARD_ARGS = ("k_h", "h_stimulus", "h_penalty", "v_max", "yaw_max", "spot_radius", "drift_max", "soft_gates",
+               "soft_yaw", "k_a", "p_fall")
 
 # The drift gate's average: an exponential average of the pelvis' horizontal velocity with this time
 # constant, about three hops, so that the velocity swings within a hop average out and a steady drift of
@@ -270,8 +271,9 @@ class RangerJumpEnv(gym.Env):
       instant is slow enough. With `soft_gates`, the spot and drift gates do not withhold the
       height reward but scale it, by spot_radius / distance and drift_max / drift beyond them, so
       that a robot far outside them is still paid more for drifting less (the penalty below
-      h_penalty is then always paid). (The paper writes K_h twice, in eqs. (4) and (9); we apply
-      it once.)
+      h_penalty is then always paid). With `soft_yaw`, the facing gate likewise scales it, by
+      yaw_max / |theta_d| beyond yaw_max: a turned robot is paid more the more it turns back.
+      (The paper writes K_h twice, in eqs. (4) and (9); we apply it once.)
     - `set_reward_args(**changes)` changes these constants (`REWARD_ARGS`) between two steps.
     - `r_angular = -k_a (|w_x| + |w_y| + |w_z|)`, pelvis angular velocity.
     - `r_fall = -p_fall` when the robot falls (see Episode End).
@@ -320,6 +322,7 @@ class RangerJumpEnv(gym.Env):
     |           |      | None: no gate, the paper's reward |
     | soft_gates | False | the spot and drift gates scale r_height (by spot_radius / distance, drift_max / |
     |            |       | drift) instead of withholding it |
+    | soft_yaw | False | the facing gate scales r_height (by yaw_max / abs(theta_d)) instead of withholding it |
     | k_a | 0.05 | pelvis angular-velocity penalty gain K_a [1/(rad/s)] |
     | p_fall | None | fall penalty P_fall; None: 100 (one leg), 300 (two legs), see `ROBOT_DEFAULTS` |
     | h_min | -0.60 | fall when h drops below this [m]: the pelvis top (0.97 m standing) is then 0.37 m |
@@ -372,6 +375,7 @@ class RangerJumpEnv(gym.Env):
         spot_radius: float | None = None,
         drift_max: float | None = None,
         soft_gates: bool = False,
+        soft_yaw: bool = False,
         k_a: float = 0.05,
         p_fall: float | None = None,
         h_min: float = -0.60,
@@ -409,6 +413,7 @@ class RangerJumpEnv(gym.Env):
         self._spot = (0.0, 0.0)  # where the pelvis started this episode (x, y), world
         self.drift_max = drift_max
         self.soft_gates = soft_gates
+        self.soft_yaw = soft_yaw
         self._drift = [0.0, 0.0]  # the drift gate's average of the horizontal pelvis velocity [m/s]
         self.k_a = k_a
         self.p_fall = self.config["p_fall"]
@@ -797,12 +802,15 @@ class RangerJumpEnv(gym.Env):
         pelvis moves horizontally faster than v_max, or (if set) faces more than yaw_max [deg] away from d,
         or is `away` spot_radius [m] or more from where the episode started, or its averaged horizontal
         velocity `drift` is drift_max [m/s] or more; with soft_gates the last two scale the reward above
-        h_stimulus instead (by spot_radius / away, drift_max / drift)."""
+        h_stimulus instead (by spot_radius / away, drift_max / drift), with soft_yaw the facing gate
+        (by yaw_max / |yaw|)."""
         if abs(vx) >= self.v_max or abs(vy) >= self.v_max:
             return 0.0
-        if self.yaw_max is not None and abs(yaw) >= math.radians(self.yaw_max):
-            return 0.0
         scale = 1.0
+        if self.yaw_max is not None and abs(yaw) >= math.radians(self.yaw_max):
+            if not self.soft_yaw:
+                return 0.0
+            scale *= math.radians(self.yaw_max) / abs(yaw)
         if self.spot_radius is not None and away >= self.spot_radius:
             if not self.soft_gates:
                 return 0.0

@@ -327,6 +327,19 @@ def test_soft_gates_scale_the_height_reward_instead_of_withholding_it():
     env.close()
 
 
+def test_soft_yaw_scales_the_height_reward_past_the_facing_gate():
+    env = RangerJumpEnv(legs=2, k_h=10.0, h_stimulus=0.0, yaw_max=20.0, soft_gates=True)
+    full, y = env._reward_height(0.3, 0.0, 0.0, 0.0), math.radians
+    assert env._reward_height(0.3, 0.0, 0.0, y(40)) == 0.0  # soft_gates alone: the facing gate withholds
+    env.set_reward_args(soft_yaw=True)
+    assert env._reward_height(0.3, 0.0, 0.0, y(10)) == full  # inside the gate: as before
+    assert env._reward_height(0.3, 0.0, 0.0, y(-40)) == pytest.approx(full * 0.5)  # twice yaw_max, either side
+    assert env._reward_height(0.3, 0.0, 0.0, y(120)) < env._reward_height(0.3, 0.0, 0.0, y(60))  # turning back pays
+    assert env._reward_height(-0.5, 0.0, 0.0, y(90)) < 0  # the squat penalty is paid in full
+    assert env._reward_height(0.3, 2.0, 0.0, y(10)) == 0.0  # v_max still withholds
+    env.close()
+
+
 def test_reward_constants_change_between_steps():
     env = RangerJumpEnv(legs=2)
     env.reset(seed=0)
