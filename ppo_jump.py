@@ -45,6 +45,7 @@ from ranger_env import (
     REWARD_TERMS,
     RangerJumpEnv,
     check_env_args,
+    mirror_maps,
     resolved_config,
 )
 
@@ -69,7 +70,7 @@ class Args:
     a new two-legged run adds {"randomize_dynamics": 0.15} unless it is given (see TRAIN_ENV_DEFAULTS)"""
     switch_env_kwargs: str = "auto"
     """JSON object of reward constants (k_h, h_stimulus, h_penalty, v_max, yaw_max, spot_radius, drift_max,
-    soft_gates, k_a, p_fall) that change at --reward-switch-steps, in plain training too (so that a run
+    soft_gates, soft_yaw, k_a, p_fall) that change at --reward-switch-steps, in plain training too (so that a run
     without the curriculum is paid as one with it); "auto": the robot's own (two legs: {"v_max": 0.3,
     "yaw_max": 20, "spot_radius": 0.25, "drift_max": 0.03, "soft_gates": true}, see SWITCH_DEFAULTS; one leg: none)"""
     reward_switch_steps: int | None = None
@@ -159,6 +160,10 @@ class Args:
     which both legs do alike (as mirror images) and in which they differ, the latter starting with e^-1 of the
     former's std; the mean action is the same network either way. "auto": mirror for two legs, independent
     for one"""
+    symmetric_policy: bool = False
+    """two legs: a policy that is its own mirror image, so that it acts on the mirrored state (left and
+    right legs swapped) with the mirrored action, and a critic that values both alike: each network is
+    the average of itself on the state and, mirrored back, on the mirrored state"""
 
     # --- jump test of a checkpoint from the command line
     jump_test: str | None = None
@@ -376,6 +381,8 @@ def check_args(args: Args) -> dict[str, Any]:
         raise UsageError(f"--exploration must be one of {', '.join(EXPLORATIONS)}, got {args.exploration!r}")
     if args.exploration == "mirror" and args.legs != 2:
         raise UsageError("--exploration mirror needs two legs (--legs 2): the one-legged robot has no mirror image")
+    if args.symmetric_policy and args.legs != 2:
+        raise UsageError("--symmetric-policy needs two legs (--legs 2): the one-legged robot has no mirror image")
     if args.init_from is not None and not Path(args.init_from).is_file():
         raise UsageError(f"--init-from: checkpoint {args.init_from} does not exist")
     if (args.num_envs * args.num_steps) % args.num_minibatches:
@@ -453,10 +460,10 @@ RUN_ONLY_FLAGS = (
 PPO_SETTINGS = ("num_envs", "num_steps", "learning_rate", "anneal_lr", "anneal_lr_to", "gamma", "gae_lambda",
                 "num_minibatches", "update_epochs", "norm_adv", "clip_coef", "clip_vloss", "ent_coef", "vf_coef",
                 "max_grad_norm", "target_kl", "hidden", "init_log_std", "init_action", "norm_reward", "exploration",
-                "eval_seconds")  # fmt: skip
+                "symmetric_policy", "eval_seconds")  # fmt: skip
 # What a run saved before a setting existed ran with: a resumed old run keeps it (not today's default).
 SETTINGS_BEFORE_THEY_EXISTED = {"anneal_lr_to": 0.0, "exploration": "independent", "switch_env_kwargs": "{}",
-                                "init_from": None}
+                                "init_from": None, "symmetric_policy": False}
 
 
 def resume_settings(args: Args, saved: dict[str, Any], global_step: int | None = None) -> None:
@@ -869,9 +876,18 @@ class Agent(nn.Module):
     of the model, so a checkpoint evaluates exactly as it was trained."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: int = 128, init_log_std: float = 0.0,
-                 noise_basis: np.ndarray | None = None) -> None:  # fmt: skip
+                 noise_basis: np.ndarray | None = None, symmetric: bool = False) -> None:  # fmt: skip
         super().__init__()
         self.obs_rms = RunningMeanStd((obs_dim,))
+        # --symmetric-policy: the mirror image of an observation and of an action (ranger_env.mirror_maps), as
+        # signed permutations; None: no symmetry. The normaliser then learns from every observation and its
+        # mirror image, so that it is symmetric too and the mirror of a normalised observation is the
+        # normalised mirror observation.
+        self.mirror = None
+        if symmetric:
+            op, os_, ap, as_ = mirror_maps(2)
+            self.mirror = (torch.as_tensor(op), torch.as_tensor(os_, dtype=torch.float32), torch.as_tensor(ap),
+                           torch.as_tensor(as_, dtype=torch.float32))  # fmt: skip
         # --exploration mirror: the noise is Gaussian along these orthonormal columns (None: along the action's
         # own axes); not in the state dict, the config says which
         self.noise_basis = None if noise_basis is None else torch.as_tensor(noise_basis, dtype=torch.float32)
@@ -894,6 +910,21 @@ class Agent(nn.Module):
         z = (obs.double() - self.obs_rms.mean) / torch.sqrt(self.obs_rms.var + 1e-8)
         return z.clamp(-10.0, 10.0).float()
 
+    def update_normalizer(self, raw_obs: torch.Tensor) -> None:
+        if self.mirror is not None:  # the state and its mirror image, alike
+            op, os_ = self.mirror[0], self.mirror[1].to(raw_obs.dtype)
+            raw_obs = torch.cat([raw_obs, raw_obs[:, op] * os_])
+        self.obs_rms.update(raw_obs)
+
+    def mean_action(self, x: torch.Tensor) -> torch.Tensor:
+        """The actor's mean action of normalised observations (rows); with symmetry, the average of the
+        network's action and the mirror image of its action on the mirrored observation."""
+        if self.mirror is None:
+            return self.actor_mean(x)
+        op, os_, ap, as_ = self.mirror
+        both = self.actor_mean(torch.cat([x, x[:, op] * os_]))
+        return 0.5 * (both[: len(x)] + both[len(x) :, ap] * as_)
+
     def rollout_actor(self):
         """The deterministic part of the actor, normalisation included, as numpy arrays: the rollout
         calls it for every env group at every step, and on a few rows torch spends about 6 us per
@@ -903,25 +934,32 @@ class Agent(nn.Module):
         std = np.sqrt(self.obs_rms.var.numpy() + 1e-8)
         layers = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
                   for m in self.actor_mean if isinstance(m, nn.Linear)]  # fmt: skip
+        mirror = None if self.mirror is None else tuple(m.numpy() for m in self.mirror)
 
         def act(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             z = ((obs - mean) / std).clip(-10.0, 10.0).astype(np.float32)  # as normalize(): in float64
-            h = z
+            h = z if mirror is None else np.concatenate([z, z[:, mirror[0]] * mirror[1]])
             for i, (w, b) in enumerate(layers):
                 h = h @ w + b
                 if i < len(layers) - 1:
                     h = np.tanh(h)
+            if mirror is not None:  # as mean_action()
+                h = 0.5 * (h[: len(z)] + h[len(z) :, mirror[2]] * mirror[3])
             return z, h
 
         return act
 
     def get_value(self, x: torch.Tensor) -> torch.Tensor:
-        return self.critic(x)
+        if self.mirror is None:
+            return self.critic(x)
+        op, os_ = self.mirror[0], self.mirror[1]
+        both = self.critic(torch.cat([x, x[:, op] * os_]))
+        return 0.5 * (both[: len(x)] + both[len(x) :])
 
     def get_action_and_value(self, x: torch.Tensor, action: torch.Tensor | None = None):
         """(action, log-probability, entropy, value); samples an action when none is given. The
         Gaussian's formulas written out: a torch Normal object costs more than the network here."""
-        mean = self.actor_mean(x)
+        mean = self.mean_action(x)
         log_std = self.actor_logstd.expand_as(mean)
         std = log_std.exp()
         basis = self.noise_basis
@@ -931,7 +969,7 @@ class Agent(nn.Module):
         z = action - mean if basis is None else (action - mean) @ basis  # the noise in its own coordinates
         logprob = (-0.5 * (z / std) ** 2 - log_std - LOG_SQRT_2PI).sum(1)  # an orthonormal basis: no Jacobian
         entropy = (0.5 + LOG_SQRT_2PI + log_std).sum(1)
-        return action, logprob, entropy, self.critic(x)
+        return action, logprob, entropy, self.get_value(x)
 
 
 # ============================================================================ checkpoints
@@ -961,7 +999,7 @@ def agent_from_checkpoint(ckpt: dict[str, Any]) -> Agent:
     cfg = ckpt["config"]
     obs_dim, act_dim = ckpt["agent"]["obs_rms.mean"].shape[0], ckpt["agent"]["actor_logstd"].shape[1]
     basis = mirror_basis(act_dim) if cfg.get("exploration") == "mirror" else None
-    agent = Agent(obs_dim, act_dim, cfg["hidden"], noise_basis=basis)
+    agent = Agent(obs_dim, act_dim, cfg["hidden"], noise_basis=basis, symmetric=bool(cfg.get("symmetric_policy")))
     agent.load_state_dict(ckpt["agent"])
     agent.eval()
     return agent
@@ -984,8 +1022,8 @@ def init_checkpoint(args: Args) -> dict[str, Any]:
     """--init-from: the checkpoint, once it is known to fit this run (before any env is made)."""
     ckpt = load_checkpoint(args.init_from)
     cfg = ckpt["config"]
-    for name in ("legs", "hidden", "exploration"):
-        theirs = cfg.get(name, "independent" if name == "exploration" else None)
+    for name in ("legs", "hidden", "exploration", "symmetric_policy"):
+        theirs = cfg.get(name, {"exploration": "independent", "symmetric_policy": False}.get(name))
         if theirs != getattr(args, name):
             flag = "--" + name.replace("_", "-")
             raise UsageError(f"--init-from: the checkpoint was trained with {flag} {theirs}, this run has "
@@ -1008,7 +1046,7 @@ def policy_of(agent: Agent):
 
     def act(obs: np.ndarray) -> np.ndarray:
         with torch.no_grad():
-            return agent.actor_mean(agent.normalize(torch.as_tensor(obs).reshape(1, -1)))[0].numpy()
+            return agent.mean_action(agent.normalize(torch.as_tensor(obs).reshape(1, -1)))[0].numpy()
 
     return act
 
@@ -1279,7 +1317,7 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
 
     basis = mirror_basis(act_dim) if args.exploration == "mirror" else None
     basis_t = None if basis is None else basis.T.astype(np.float32)  # the rollout's noise, row-wise
-    agent = Agent(obs_dim, act_dim, args.hidden, args.init_log_std, basis)
+    agent = Agent(obs_dim, act_dim, args.hidden, args.init_log_std, basis, args.symmetric_policy)
     if standing is not None:  # the last layer's weights are ~0.01: its bias is the mean action
         with torch.no_grad():
             agent.actor_mean[-1].bias.copy_(torch.as_tensor(standing))
@@ -1539,7 +1577,7 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
                 if args.target_kl is not None and approx_kl > args.target_kl:
                     break
             # the normaliser moves after the update, so rollout and update saw the same inputs
-            agent.obs_rms.update(raw_obs_buf.reshape(-1, obs_dim))
+            agent.update_normalizer(raw_obs_buf.reshape(-1, obs_dim))
 
             torch.set_num_threads(1)
             timers["PPO update"] += clock() - t0

@@ -85,6 +85,42 @@ def obs_layout(legs: int) -> dict[str, slice]:
     return out
 
 
+def mirror_maps(legs: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The two-legged robot's left-right mirror image (about the pelvis' x-z plane, y -> -y) as signed
+    permutations: `obs[obs_perm] * obs_sign` is the observation of the mirrored state and
+    `action[act_perm] * act_sign` the mirrored action. The legs swap; positions and velocities negate
+    y; orientations (quaternions, x y z w) and angular velocities negate x and z (the rotation of a
+    mirrored body is mirrored); theta_d and the HAA joint (target and torque) negate. Each map is its own
+    inverse. The robot and its start are mirror images of themselves, so stepping the mirrored state with
+    the mirrored action gives the mirrored observation (to within the contact solver's order of work)."""
+    if legs != 2:
+        raise ValueError(f"mirror_maps needs legs=2: the planar robot has no mirror image, got legs={legs}")
+    n_leg, n_joint = len(LINKS_1), 1 + len(JOINTS_1)
+    body = [0, *range(1 + n_leg, 1 + 2 * n_leg), *range(1, 1 + n_leg)]  # pelvis, then the other leg's links
+    perm, sign = [], []
+
+    def part(idx, sgn):
+        perm.extend(idx)
+        sign.extend(sgn)
+
+    lay = obs_layout(2)
+    part([lay["h"].start], [1])
+    part(range(lay["d"].start, lay["d"].stop), [1, -1, 1])
+    part([lay["theta_d"].start], [-1])
+    part([lay["G"].start + b for b in body], [1] * len(body))
+    for name, width, sgn in (("p", 3, (1, -1, 1)), ("p_dot", 3, (1, -1, 1)), ("Theta", 4, (-1, 1, -1, 1)),
+                             ("Theta_dot", 3, (-1, 1, -1))):  # fmt: skip
+        bodies = [b - 1 for b in body[1:]] if name == "p" else body  # p: the leg links only
+        for b in bodies:
+            part([lay[name].start + width * b + k for k in range(width)], sgn)
+    joint = [*range(n_joint, 2 * n_joint), *range(n_joint)]
+    joint_sign = [-1 if j % n_joint == 0 else 1 for j in joint]  # HAA
+    part([lay["a"].start + j for j in joint], joint_sign)
+    act_perm = [*joint, *(2 * n_joint + j for j in joint)]  # targets, then torque shares
+    act_sign = [*joint_sign, *([1] * 2 * n_joint)]  # a share is a magnitude: it does not negate
+    return np.array(perm), np.array(sign, float), np.array(act_perm), np.array(act_sign, float)
+
+
 def _is_real(x) -> bool:
     return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, (bool, np.bool_))
 

@@ -19,7 +19,7 @@ sys.path.insert(0, str(ROOT / "urdf"))
 import build_urdf  # noqa: E402
 
 from evaluate import open_loop_jump  # noqa: E402
-from ranger_env import SCRIPTED_JUMPS, RangerJumpEnv, obs_layout, scripted_jump  # noqa: E402
+from ranger_env import SCRIPTED_JUMPS, RangerJumpEnv, mirror_maps, obs_layout, scripted_jump  # noqa: E402
 
 TABLE1_MASS = {"pelvis": 2.0, "hip": 1.0, "thigh": 6.4, "shank": 1.3, "foot": 0.3}
 TABLE1_RANGE_DEG = {"hfe": (-50, 50), "kfe": (-110, 10), "apd": (-50, 50), "left_haa": (-20, 0), "right_haa": (0, 20)}
@@ -325,6 +325,33 @@ def test_soft_gates_scale_the_height_reward_instead_of_withholding_it():
     assert env._reward_height(0.3, 2.0, 0.0, 0.0, 0.1, 0.01) == 0.0
     assert env._reward_height(-0.5, 0.0, 0.0, 0.0, 1.0, 0.3) < 0  # the squat penalty is paid in full
     env.close()
+
+
+def test_the_mirror_maps_are_the_robots_mirror_image():
+    op, os_, ap, as_ = mirror_maps(2)
+    assert sorted(op) == list(range(136)) and sorted(ap) == list(range(16))
+    assert (op[op] == np.arange(136)).all() and (os_[op] == os_).all()  # its own inverse
+    assert (ap[ap] == np.arange(16)).all() and (as_[ap] == as_).all()
+    with pytest.raises(ValueError, match="legs=2"):
+        mirror_maps(1)
+    e1, e2 = RangerJumpEnv(legs=2, reset_noise=0.0), RangerJumpEnv(legs=2, reset_noise=0.0)
+    for e in (e1, e2):
+        o1, _ = e.reset(seed=0)
+        assert np.array_equal(o1[op] * os_, o1)  # the standing start is its own mirror image
+        pos, orn = pb.getBasePositionAndOrientation(e._robot, **e._c)  # lifted: no contact solver
+        pb.resetBasePositionAndOrientation(e._robot, (pos[0], pos[1], pos[2] + 2.0), orn, **e._c)
+    rng, a, traj1, traj2 = np.random.default_rng(1), np.zeros(16), [], []
+    for _ in range(5):  # asymmetric actions, and their mirror images in the other env
+        a = np.clip(0.5 * a + 0.25 * rng.normal(size=16), -1, 1)
+        traj1.append(e1.step(a)[0])
+        traj2.append(e2.step(a[ap] * as_)[0])
+    mirrored, other = np.array(traj1)[:, op] * os_, np.array(traj2)
+    assert np.abs(mirrored - np.array(traj1)).max() > 0.1  # the motion is not symmetric itself
+    # in the air, the robot, its motors and the physics are exact mirror images (on the ground the
+    # contact solver, which works through the contacts in order, is not)
+    np.testing.assert_allclose(other, mirrored, rtol=0, atol=1e-5)
+    e1.close()
+    e2.close()
 
 
 def test_soft_yaw_scales_the_height_reward_past_the_facing_gate():

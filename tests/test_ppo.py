@@ -278,6 +278,50 @@ def test_mirror_exploration_is_a_correlated_gaussian(tmp_path):
     assert float(first["entropy"]) == pytest.approx(16 * (0.5 + ppo_jump.LOG_SQRT_2PI) + 8 * -0.5 + 8 * -1.5, abs=0.2)
 
 
+def test_a_symmetric_policy_acts_on_the_mirrored_state_with_the_mirrored_action(tmp_path):
+    op, os_, ap, as_ = ppo_jump.mirror_maps(2)
+    torch.manual_seed(0)
+    agent = ppo_jump.Agent(136, 16, 32, -0.5, ppo_jump.mirror_basis(16), symmetric=True)
+    with torch.no_grad():
+        for p in agent.parameters():  # weights far from the near-zero output layer of a new actor
+            p.normal_(0.0, 0.3)
+    raw = torch.randn(40, 136, dtype=torch.float64) * 2 + 1
+    agent.update_normalizer(raw)
+    m, v = agent.obs_rms.mean.numpy(), agent.obs_rms.var.numpy()
+    np.testing.assert_allclose(m[op] * os_, m, atol=1e-12)  # a symmetric normaliser
+    np.testing.assert_allclose(v[op], v, atol=1e-12)
+    obs = (torch.randn(5, 136, dtype=torch.float64) * 3).numpy()
+    mirrored = obs[:, op] * os_
+    act = ppo_jump.policy_of(agent)
+    a, a_m = act(obs[:1]), act(mirrored[:1])
+    assert np.abs(a).max() > 0.1 and np.abs(a - a[ap] * as_).max() > 0.01  # not trivially symmetric
+    np.testing.assert_allclose(a_m, a[ap] * as_, atol=1e-5)
+    z, mean = agent.rollout_actor()(obs)
+    _, mean_m = agent.rollout_actor()(mirrored)
+    np.testing.assert_allclose(mean_m, mean[:, ap] * as_, atol=1e-5)
+    with torch.no_grad():
+        z_t = agent.normalize(torch.from_numpy(obs))
+        np.testing.assert_allclose(mean, agent.mean_action(z_t).numpy(), atol=1e-5)  # numpy = torch
+        v, v_m = agent.get_value(z_t), agent.get_value(agent.normalize(torch.from_numpy(mirrored)))
+        np.testing.assert_allclose(v_m, v, atol=1e-5)
+        plain = ppo_jump.Agent(136, 16, 32, -0.5)
+        plain.load_state_dict(agent.state_dict())  # the same weights, without the symmetry: not symmetric
+        assert (plain.get_value(z_t) - plain.get_value(agent.normalize(torch.from_numpy(mirrored)))).abs().max() > 1e-3
+    run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, t_a=50.0, total_timesteps=1024, save_every=512,
+                                       symmetric_policy=True))  # fmt: skip
+    ckpt = ppo_jump.load_checkpoint(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
+    assert ckpt["config"]["symmetric_policy"] is True and ckpt["config"]["ppo"]["symmetric_policy"] is True
+    loaded = ppo_jump.agent_from_checkpoint(ckpt)
+    assert loaded.mirror is not None
+    act = ppo_jump.load_policy(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])[0]
+    np.testing.assert_allclose(act(mirrored[:1]), act(obs[:1])[ap] * as_, atol=1e-5)
+
+
+def test_symmetric_policy_needs_two_legs():
+    r = run_cli("--legs", "1", "--symmetric-policy")
+    assert r.returncode != 0 and "--symmetric-policy needs two legs" in r.stderr and "Traceback" not in r.stderr
+
+
 # ---------------------------------------------------------------- reproducibility
 def test_same_seed_same_train_csv_whoever_steps_the_envs(tmp_path):
     def content(run_dir):
