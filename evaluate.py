@@ -5,6 +5,7 @@
     python evaluate.py robustness CKPT       # finer solves and perturbed worlds, into the run folder
     python evaluate.py filmstrip CKPT --out strip.png [--gif jump.gif]        # Fig. 5/7-style snapshots
     python evaluate.py switch CKPT --to 50   # what a curriculum switch does to the policy's torque inputs
+    python evaluate.py trace CKPT --seeds 5  # where the pelvis goes during a jump test (CSV, once a second)
 
 Every test builds the env from the checkpoint's own config.json (`env_config`), so a checkpoint
 replays in the env it was trained in. One rollout loop (`rollout`) and one definition of a
@@ -742,11 +743,63 @@ def run_switch_command(args: SwitchArgs) -> int:
     return 0
 
 
+@dataclass
+class TraceArgs:
+    """Where the pelvis goes during a jump test: CSV rows (seed, t, x, y, yaw, roll, pitch, h) every
+    `--every` seconds, from reset seeds 0 .. N-1, in the run's env; x, y from the start, angles signed."""
+
+    checkpoint: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="CHECKPOINT")]
+    """checkpoint file written by ppo_jump.py, or an open-loop jump written by bound.py (.json)"""
+    seconds: float = 30.0
+    """length of the test [s]"""
+    seeds: int = 1
+    """reset seeds 0 .. N-1 (N >= 1)"""
+    every: float = 1.0
+    """seconds between two rows (>= one control step)"""
+
+
+def trace_rows(trace: Trace, every: float) -> list[tuple[float, ...]]:
+    """(t, x, y, yaw, roll, pitch, h) of the pelvis every `every` seconds of `trace` and at its end
+    (x, y [m] from the reset, angles [deg] from the reset's yaw, unwrapped; h at the reset: 0)."""
+    if trace.pelvis_rpy is None:
+        raise UsageError("this env does not report the pelvis pose, so there is nothing to trace")
+    n = len(trace.heights)
+    step = max(1, round(every / trace.dt))
+    rows = sorted({*range(0, n + 1, step), n})  # row k: the state after k steps (0: the reset)
+    yaw = np.degrees(np.unwrap(trace.pelvis_rpy[:, 2]))
+    xy = trace.pelvis_xy - trace.pelvis_xy[0]
+    h = np.concatenate([[0.0], trace.heights])
+    return [(k * trace.dt, xy[k, 0], xy[k, 1], yaw[k] - yaw[0], *np.degrees(trace.pelvis_rpy[k, :2]), h[k])
+            for k in rows]  # fmt: skip
+
+
+def run_trace_command(args: TraceArgs) -> int:
+    _check_seconds(args.seconds)
+    if args.seeds < 1:
+        raise UsageError(f"--seeds must be >= 1, got {args.seeds}")
+    act, cfg, env_config = _policy(args.checkpoint)
+    control_dt = 1.0 / env_config.get("control_hz", 50)
+    if not (math.isfinite(args.every) and args.every >= control_dt):
+        raise UsageError(f"--every must be at least one control step ({control_dt:g} s), got {args.every}")
+    print("seed,t,x,y,yaw_deg,roll_deg,pitch_deg,jump_height,fell")
+    for seed in range(args.seeds):
+        settings = {**env_config, **standing_start(env_config), "max_episode_seconds": args.seconds}
+        env = RangerJumpEnv(legs=cfg["legs"], torque_limit=cfg["t_a"], **settings)
+        trace = rollout(env, act, env.max_steps, seed)
+        env.close()
+        rows = trace_rows(trace, args.every)
+        for i, row in enumerate(rows):
+            fell = int(trace.terminated and i == len(rows) - 1)
+            print(f"{seed},{row[0]:.2f}," + ",".join(f"{v:.3f}" for v in row[1:]) + f",{fell}", flush=True)
+    return 0
+
+
 COMMANDS = {
     "jump-test": (JumpTestArgs, run_jump_test_command),
     "robustness": (RobustnessArgs, run_robustness_command),
     "filmstrip": (FilmstripArgs, run_filmstrip_command),
     "switch": (SwitchArgs, run_switch_command),
+    "trace": (TraceArgs, run_trace_command),
 }
 
 

@@ -254,3 +254,29 @@ def test_jump_test_reports_the_first_jump_from_standing_not_the_drop() -> None:
     assert result["max_jump_height"] == pytest.approx(result["first_jump_height"])
     standing = evaluate.jump_test(fake_policy, 1, 50.0, 2.0, {}, make_env=lambda **kw: FakeEnv(np.zeros(100)))
     assert standing["first_jump_height"] == 0.0 and standing["num_jumps"] == 0
+
+
+def test_trace_rows_follow_the_pelvis_from_the_start():
+    n = 100
+    rpy, xy = np.zeros((n + 1, 3)), np.zeros((n + 1, 2))
+    rpy[:, 2] = np.radians(np.linspace(170.0, 210.0, n + 1))  # turns by 40 degrees across +-180
+    rpy[:, 2] = np.arctan2(np.sin(rpy[:, 2]), np.cos(rpy[:, 2]))
+    xy[:] = (1.0, 2.0)
+    xy[:, 0] += np.linspace(0.0, 0.5, n + 1)
+    rows = evaluate.trace_rows(posed_trace(rpy, xy), every=0.5)  # 0.02-s steps: every 25th, and the last
+    assert [round(r[0], 2) for r in rows] == [0.0, 0.5, 1.0, 1.5, 2.0]
+    assert rows[0][1:4] == (0.0, 0.0, 0.0)
+    assert rows[-1][1] == pytest.approx(0.5) and rows[-1][2] == 0.0 and rows[-1][3] == pytest.approx(40.0)
+    assert rows[2][3] == pytest.approx(20.0)
+
+
+def test_trace_command_prints_csv_and_refuses_bad_input(capsys: pytest.CaptureFixture[str]) -> None:
+    jump = str(ROOT / "results" / "bounds" / "bound_1leg_100.json")  # planar: x moves, y and yaw stay 0
+    assert evaluate.main(["trace", jump, "--seconds", "0.5", "--every", "0.1", "--seeds", "2"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "seed,t,x,y,yaw_deg,roll_deg,pitch_deg,jump_height,fell"
+    assert len(lines) == 1 + 2 * 6 and lines[1].startswith("0,0.00,0.000,0.000,0.000")
+    for flags, message in [(["--seeds", "0"], "--seeds must be >= 1"), (["--every", "0.001"], "--every must be")]:
+        assert evaluate.main(["trace", jump, *flags]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
