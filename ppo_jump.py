@@ -1449,7 +1449,8 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
             step_switched = [bool(switch) and global_step + t * E >= args.reward_switch_steps for t in range(n)]
             if step_switched[-1] and not announced:
                 announced = True
-                changes = ", ".join(f"{k} {env_config.get(k)} -> {v}" for k, v in switch.items())
+                was = {**full_env_config(args.legs, args.t_a, {}), **env_config}  # a run predating an arg: its default
+                changes = ", ".join(f"{k} {was.get(k)} -> {v}" for k, v in switch.items())
                 print(("\n" if tty else "") + f"reward from step {args.reward_switch_steps:,}: {changes}", flush=True)
             for t, (new_stage, new_limit) in enumerate(stage_at):
                 if new_stage != stage:
