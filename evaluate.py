@@ -160,6 +160,13 @@ def standing_start(env_kwargs: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in TEST_START.items() if k in env_kwargs}
 
 
+def jump_test_env(legs: int, t_a: float, seconds: float, env_kwargs: dict[str, Any], render_mode: str | None = None,
+             make_env=RangerJumpEnv) -> Any:  # fmt: skip
+    """The env of a jump test: the run's settings at T_A, started standing, `seconds` long."""
+    return make_env(legs=legs, torque_limit=t_a, render_mode=render_mode,
+                    **{**env_kwargs, **standing_start(env_kwargs), "max_episode_seconds": seconds})  # fmt: skip
+
+
 def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, Any], seed: int = 0,
               render_mode: str | None = None, frames: list | None = None,
               make_env=RangerJumpEnv) -> dict[str, float]:  # fmt: skip
@@ -171,8 +178,7 @@ def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, 
     figure to hold beside a single open-loop jump (bound.py). `frames` (a list) collects rendered
     images when given.
     """
-    env = make_env(legs=legs, torque_limit=t_a, render_mode=render_mode,
-                   **{**env_kwargs, **standing_start(env_kwargs), "max_episode_seconds": seconds})  # fmt: skip
+    env = jump_test_env(legs, t_a, seconds, env_kwargs, render_mode, make_env)
     trace = rollout(env, act, env.max_steps, seed, render_all=frames is not None)
     env.close()
     if frames is not None:
@@ -783,8 +789,7 @@ def run_trace_command(args: TraceArgs) -> int:
         raise UsageError(f"--every must be at least one control step ({control_dt:g} s), got {args.every}")
     print("seed,t,x,y,yaw_deg,roll_deg,pitch_deg,jump_height,fell")
     for seed in range(args.seeds):
-        settings = {**env_config, **standing_start(env_config), "max_episode_seconds": args.seconds}
-        env = RangerJumpEnv(legs=cfg["legs"], torque_limit=cfg["t_a"], **settings)
+        env = jump_test_env(cfg["legs"], cfg["t_a"], args.seconds, env_config)
         trace = rollout(env, act, env.max_steps, seed)
         env.close()
         rows = trace_rows(trace, args.every)

@@ -916,14 +916,24 @@ class Agent(nn.Module):
             raw_obs = torch.cat([raw_obs, raw_obs[:, op] * os_])
         self.obs_rms.update(raw_obs)
 
-    def mean_action(self, x: torch.Tensor) -> torch.Tensor:
+    def mirrored(self, x: torch.Tensor) -> torch.Tensor:
+        """The mirror images of normalised observations (rows); only with symmetry."""
+        return x[:, self.mirror[0]] * self.mirror[1]
+
+    def _symmetrized(self, net: nn.Module, x: torch.Tensor, x_mirrored: torch.Tensor | None,
+                     action: bool) -> torch.Tensor:  # fmt: skip
+        """The average of `net` on `x` and, mirrored back (an action) or as it is (a value), on its mirror."""
+        both = net(torch.cat([x, self.mirrored(x) if x_mirrored is None else x_mirrored]))
+        back = both[len(x) :, self.mirror[2]] * self.mirror[3] if action else both[len(x) :]
+        return 0.5 * (both[: len(x)] + back)
+
+    def mean_action(self, x: torch.Tensor, x_mirrored: torch.Tensor | None = None) -> torch.Tensor:
         """The actor's mean action of normalised observations (rows); with symmetry, the average of the
-        network's action and the mirror image of its action on the mirrored observation."""
+        network's action and the mirror image of its action on the mirrored observation (`x_mirrored`,
+        if the caller has it already)."""
         if self.mirror is None:
             return self.actor_mean(x)
-        op, os_, ap, as_ = self.mirror
-        both = self.actor_mean(torch.cat([x, x[:, op] * os_]))
-        return 0.5 * (both[: len(x)] + both[len(x) :, ap] * as_)
+        return self._symmetrized(self.actor_mean, x, x_mirrored, action=True)
 
     def rollout_actor(self):
         """The deterministic part of the actor, normalisation included, as numpy arrays: the rollout
@@ -949,17 +959,16 @@ class Agent(nn.Module):
 
         return act
 
-    def get_value(self, x: torch.Tensor) -> torch.Tensor:
+    def get_value(self, x: torch.Tensor, x_mirrored: torch.Tensor | None = None) -> torch.Tensor:
         if self.mirror is None:
             return self.critic(x)
-        op, os_ = self.mirror[0], self.mirror[1]
-        both = self.critic(torch.cat([x, x[:, op] * os_]))
-        return 0.5 * (both[: len(x)] + both[len(x) :])
+        return self._symmetrized(self.critic, x, x_mirrored, action=False)
 
     def get_action_and_value(self, x: torch.Tensor, action: torch.Tensor | None = None):
         """(action, log-probability, entropy, value); samples an action when none is given. The
         Gaussian's formulas written out: a torch Normal object costs more than the network here."""
-        mean = self.mean_action(x)
+        x_mirrored = None if self.mirror is None else self.mirrored(x)  # once, for the actor and the critic
+        mean = self.mean_action(x, x_mirrored)
         log_std = self.actor_logstd.expand_as(mean)
         std = log_std.exp()
         basis = self.noise_basis
@@ -969,7 +978,7 @@ class Agent(nn.Module):
         z = action - mean if basis is None else (action - mean) @ basis  # the noise in its own coordinates
         logprob = (-0.5 * (z / std) ** 2 - log_std - LOG_SQRT_2PI).sum(1)  # an orthonormal basis: no Jacobian
         entropy = (0.5 + LOG_SQRT_2PI + log_std).sum(1)
-        return action, logprob, entropy, self.get_value(x)
+        return action, logprob, entropy, self.get_value(x, x_mirrored)
 
 
 # ============================================================================ checkpoints
@@ -1023,7 +1032,7 @@ def init_checkpoint(args: Args) -> dict[str, Any]:
     ckpt = load_checkpoint(args.init_from)
     cfg = ckpt["config"]
     for name in ("legs", "hidden", "exploration", "symmetric_policy"):
-        theirs = cfg.get(name, {"exploration": "independent", "symmetric_policy": False}.get(name))
+        theirs = cfg.get(name, SETTINGS_BEFORE_THEY_EXISTED.get(name))
         if theirs != getattr(args, name):
             flag = "--" + name.replace("_", "-")
             raise UsageError(f"--init-from: the checkpoint was trained with {flag} {theirs}, this run has "
