@@ -67,7 +67,8 @@ class Args:
     """seed of torch, numpy and the environments"""
     env_kwargs: str = "{}"
     """JSON object of extra RangerJumpEnv keyword arguments (reward constants, gains, rates), e.g. '{"k_h": 50}';
-    a new two-legged run adds {"randomize_dynamics": 0.15} unless it is given (see TRAIN_ENV_DEFAULTS)"""
+    a new two-legged run adds {"randomize_dynamics": 0.15, "heading_frame": true, "theta_d_clip": 25} where
+    not given (see TRAIN_ENV_DEFAULTS)"""
     switch_env_kwargs: str = "auto"
     """JSON object of reward constants (k_h, h_stimulus, h_penalty, v_max, yaw_max, spot_radius, drift_max,
     soft_gates, soft_yaw, k_a, p_fall) that change at --reward-switch-steps, in plain training too (so that a run
@@ -160,10 +161,11 @@ class Args:
     which both legs do alike (as mirror images) and in which they differ, the latter starting with e^-1 of the
     former's std; the mean action is the same network either way. "auto": mirror for two legs, independent
     for one"""
-    symmetric_policy: bool = False
-    """two legs: a policy that is its own mirror image, so that it acts on the mirrored state (left and
-    right legs swapped) with the mirrored action, and a critic that values both alike: each network is
-    the average of itself on the state and, mirrored back, on the mirrored state"""
+    symmetric_policy: str = "auto"
+    """"on" (two legs): a policy that is its own mirror image, so that it acts on the mirrored state (left
+    and right legs swapped) with the mirrored action, and a critic that values both alike: each network is
+    the average of itself on the state and, mirrored back, on the mirrored state. "off": one network as it
+    is. "auto": on for two legs, off for one (which has no mirror image)"""
 
     # --- jump test of a checkpoint from the command line
     jump_test: str | None = None
@@ -270,12 +272,21 @@ SWITCH_DEFAULTS: dict[int, dict[str, Any]] = {
 # the start rate (with a tighter speed gate), 7 %.
 ANNEAL_LR_TO = {1: 0.0, 2: 0.333}
 
-# What a new run adds to --env-kwargs (where not given) per robot: options of training, not of the robot.
-# Two legs: every episode scales the ground's friction, the links' masses and the motors' strength by up
-# to 15 % (RangerJumpEnv randomize_dynamics; jump tests never do), so that its landings cannot rest on one
-# exact set of dynamics. Fine-tuning the same policy for 1M steps at T_A without it, 4 of 5 jump tests
-# landed; with it, 5 of 5.
-TRAIN_ENV_DEFAULTS: dict[int, dict[str, Any]] = {1: {}, 2: {"randomize_dynamics": 0.15}}
+# What a new run adds to --env-kwargs (where not given) per robot: options of training and of what the
+# policy observes, not of the robot (config.json records them, and every jump test replays them). Two legs:
+# - randomize_dynamics 0.15: every episode scales the ground's friction, the links' masses and the motors'
+#   strength by up to 15 % (jump tests never do), so that its landings cannot rest on one exact set of
+#   dynamics. Fine-tuning the same policy for 1M steps at T_A without it, 4 of 5 jump tests landed; with
+#   it, 5 of 5.
+# - heading_frame, theta_d_clip 25: link orientations and angular velocities about axes that turn with the
+#   robot, and the heading error seen no larger than 25 degrees. In the paper's world frame, a robot turned
+#   by 80 degrees or more (which a 30-s test sometimes reaches, and a 10-s training episode facing d seldom
+#   does) sees inputs it was never trained on: a symmetric policy started turned by 81-134 degrees fell
+#   within 2 flights in 3 of 3 tests; given these inputs instead, it turned back and landed 31-35 flights.
+TRAIN_ENV_DEFAULTS: dict[int, dict[str, Any]] = {
+    1: {},
+    2: {"randomize_dynamics": 0.15, "heading_frame": True, "theta_d_clip": 25.0},
+}
 
 
 def resolved_exploration(legs: int, exploration: str) -> str:
@@ -326,6 +337,18 @@ def mirror_basis(act_dim: int) -> np.ndarray:
                 basis[block + per_leg + j, col] = alike * mirror / math.sqrt(2.0)
                 col += 1
     return basis
+
+
+SYMMETRIC_POLICIES = ("auto", "on", "off")
+
+
+def resolved_symmetric_policy(legs: int, symmetric_policy: str | bool) -> bool:
+    """--symmetric-policy auto: on for the 3-D robot (without it, each seed's policy turns to a side of its
+    own, and one seed without it jumped 0.22 m where with it 0.38 m), off for the planar one, which has no
+    mirror image. A bool is a run's own, from its config.json."""
+    if isinstance(symmetric_policy, bool):
+        return symmetric_policy
+    return legs == 2 if symmetric_policy == "auto" else symmetric_policy == "on"
 
 
 def resolved_init_action(legs: int, init_action: str) -> str:
@@ -381,8 +404,11 @@ def check_args(args: Args) -> dict[str, Any]:
         raise UsageError(f"--exploration must be one of {', '.join(EXPLORATIONS)}, got {args.exploration!r}")
     if args.exploration == "mirror" and args.legs != 2:
         raise UsageError("--exploration mirror needs two legs (--legs 2): the one-legged robot has no mirror image")
-    if args.symmetric_policy and args.legs != 2:
-        raise UsageError("--symmetric-policy needs two legs (--legs 2): the one-legged robot has no mirror image")
+    if not isinstance(args.symmetric_policy, bool) and args.symmetric_policy not in SYMMETRIC_POLICIES:
+        raise UsageError(f"--symmetric-policy must be one of {', '.join(SYMMETRIC_POLICIES)}, "
+                         f"got {args.symmetric_policy!r}")  # fmt: skip
+    if args.symmetric_policy in ("on", True) and args.legs != 2:
+        raise UsageError("--symmetric-policy on needs two legs (--legs 2): the one-legged robot has no mirror image")
     if args.init_from is not None and not Path(args.init_from).is_file():
         raise UsageError(f"--init-from: checkpoint {args.init_from} does not exist")
     if (args.num_envs * args.num_steps) % args.num_minibatches:
@@ -488,6 +514,8 @@ def resume_settings(args: Args, saved: dict[str, Any], global_step: int | None =
             default = {}
         else:
             default = getattr(defaults, f.name)
+        if f.name == "symmetric_policy" and given in ("on", "off"):  # saved as a bool
+            given = given == "on"
         if f.name == "total_timesteps" and given != default and given > old:  # a longer run: allowed, recorded
             print(f"extending the run from {old:,} to {given:,} steps; the learning-rate schedule is stretched over "
                   "the new length from here on (recorded in config.json)", flush=True)  # fmt: skip
@@ -1266,6 +1294,7 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
             events.unlink()
     args.init_action = resolved_init_action(args.legs, args.init_action)
     args.exploration = resolved_exploration(args.legs, args.exploration)
+    args.symmetric_policy = resolved_symmetric_policy(args.legs, args.symmetric_policy)
     args.switch_env_kwargs = resolved_switch_env_kwargs(args.legs, args.switch_env_kwargs)
     args.reward_switch_steps = resolved_reward_switch_steps(args)
     args.anneal_lr_to = resolved_anneal_lr_to(args.legs, args.anneal_lr_to)

@@ -174,6 +174,9 @@ _ARG_RULES = {
     "obs_noise": (lambda v: _finite(v) and v >= 0, "a finite standard deviation >= 0"),
     "randomize_dynamics": (lambda v: _finite(v) and 0 <= v < 1, "a finite fraction in [0, 1)"),
     "normalize_torque_obs": (lambda v: isinstance(v, (bool, np.bool_)), "True or False"),
+    "heading_frame": (lambda v: isinstance(v, (bool, np.bool_)), "True or False"),
+    "theta_d_clip": (lambda v: v is None or (_finite(v) and 0 < v <= 180),
+                     "None (no clip) or a number in (0, 180] [deg]"),
     "render_size": (lambda v: isinstance(v, (tuple, list)) and len(v) == 2 and all(_int(x) and x > 0 for x in v),
                     "2 ints > 0 (width, height) [px]"),
 }  # fmt: skip
@@ -236,6 +239,18 @@ NOT_ENV_KWARGS = ("legs", "torque_limit", "render_mode")
 TEST_START = {"reset_drop_height": 0.0, "reset_yaw": 0.0, "randomize_dynamics": 0.0}
 
 
+def heading_frame(orn: np.ndarray, ang: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """World-frame body quaternions (x, y, z, w) and angular velocities (rows) about the heading frame:
+    the world frame turned about the vertical by `yaw` [rad]. q_heading = q_z(-yaw) * q_world, and
+    w_heading = R_z(-yaw) w_world."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    cz, sz = math.cos(yaw / 2), -math.sin(yaw / 2)  # q_z(-yaw) = (0, 0, sz, cz)
+    x, y, z, w = orn.T
+    q = np.stack([cz * x - sz * y, cz * y + sz * x, cz * z + sz * w, cz * w - sz * z], 1)
+    wx, wy, wz = ang.T
+    return q, np.stack([c * wx + s * wy, -s * wx + c * wy, wz], 1)
+
+
 class RangerJumpEnv(gym.Env):
     """Ranger Max learns to high-jump in place.
 
@@ -292,6 +307,10 @@ class RangerJumpEnv(gym.Env):
     | p_dot | 22-36 | 38-64 | pelvis velocity, then leg-link origin velocities minus it, pelvis axes, L x 3 | m/s |
     | Theta | 37-56 | 65-100 | body orientations, world frame, quaternion (x, y, z, w), L x 4 | - |
     | Theta_dot | 57-71 | 101-127 | body angular velocities, world frame, L x 3 | rad/s |
+    With `heading_frame`, Theta and Theta_dot are about the heading frame instead: the world frame
+    turned about the vertical by the pelvis' yaw (theta_d), so that a robot turned by any angle sees
+    the same Theta and Theta_dot as one facing d, and only theta_d says which way it faces. With
+    `theta_d_clip`, the observed theta_d is clipped to +-theta_d_clip (info["yaw"] is not).
     | a | 72-74 | 128-135 | joint torques applied in the last substep / T_max, joint order above | - |
     `obs_layout(legs)` returns these ranges as slices.
 
@@ -387,6 +406,11 @@ class RangerJumpEnv(gym.Env):
     |                    |     | U(1 - this, 1 + this), one each; 0: no draw (jump tests always run at 0) |
     | normalize_torque_obs | True | a_t of eq. (2) as shares of T_max (the policy then sees the same inputs |
     |                      |      | after a curriculum switch); False: in N·m |
+    | heading_frame | False | Theta and Theta_dot about the heading frame (see Observation Space), not the |
+    |               |       | world frame of the paper: in the world frame every turn of the robot changes |
+    |               |       | 63 of its 136 inputs, and a policy trained facing d meets inputs it never saw |
+    | theta_d_clip | None | the observed theta_d is clipped to +-this [deg]: a robot turned further sees itself |
+    |              |      | turned by this much, a state it has learned to turn back from. None: no clip |
     | render_size | (480, 360) | width, height of "rgb_array" images [px] |
     """
 
@@ -430,6 +454,8 @@ class RangerJumpEnv(gym.Env):
         obs_noise: float = 0.0,
         randomize_dynamics: float = 0.0,
         normalize_torque_obs: bool = True,
+        heading_frame: bool = False,
+        theta_d_clip: float | None = None,
         render_size: tuple[int, int] = (480, 360),
     ) -> None:
         args = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
@@ -463,6 +489,8 @@ class RangerJumpEnv(gym.Env):
         self.motor_strength = float(motor_strength)
         self.obs_noise = float(obs_noise)
         self.normalize_torque_obs = normalize_torque_obs
+        self.heading_frame = bool(heading_frame)
+        self.theta_d_clip = None if theta_d_clip is None else math.radians(theta_d_clip)
         self.substeps = physics_hz // control_hz
         self.control_dt = 1.0 / control_hz
         self.max_steps = int(round(max_episode_seconds * control_hz))
@@ -778,8 +806,11 @@ class RangerJumpEnv(gym.Env):
         rel = np.concatenate([pos[1:] - pos[0], vel]) @ rot  # p, then p_dot, in pelvis axes
         rel[n:] -= rel[n - 1]  # leg-link velocities relative to the pelvis
         yaw = math.atan2(rot[1, 0], rot[0, 0])
+        if self.heading_frame:  # Theta, Theta_dot about axes that turn with the pelvis' yaw (see the table)
+            orn, ang = heading_frame(orn, ang, yaw)
+        seen_yaw = yaw if self.theta_d_clip is None else min(max(yaw, -self.theta_d_clip), self.theta_d_clip)
         obs = np.concatenate([
-            (h, 1.0, 0.0, 0.0, yaw),  # h, d, theta_d
+            (h, 1.0, 0.0, 0.0, seen_yaw),  # h, d, theta_d
             contact,  # G
             rel.ravel(),  # p, then p_dot
             orn.ravel(), ang.ravel(),  # Theta, Theta_dot

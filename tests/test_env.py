@@ -327,14 +327,15 @@ def test_soft_gates_scale_the_height_reward_instead_of_withholding_it():
     env.close()
 
 
-def test_the_mirror_maps_are_the_robots_mirror_image():
+@pytest.mark.parametrize("heading_frame", [False, True])
+def test_the_mirror_maps_are_the_robots_mirror_image(heading_frame):
     op, os_, ap, as_ = mirror_maps(2)
     assert sorted(op) == list(range(136)) and sorted(ap) == list(range(16))
     assert (op[op] == np.arange(136)).all() and (os_[op] == os_).all()  # its own inverse
     assert (ap[ap] == np.arange(16)).all() and (as_[ap] == as_).all()
     with pytest.raises(ValueError, match="legs=2"):
         mirror_maps(1)
-    e1, e2 = RangerJumpEnv(legs=2, reset_noise=0.0), RangerJumpEnv(legs=2, reset_noise=0.0)
+    e1, e2 = (RangerJumpEnv(legs=2, reset_noise=0.0, heading_frame=heading_frame) for _ in range(2))
     for e in (e1, e2):
         o1, _ = e.reset(seed=0)
         assert np.array_equal(o1[op] * os_, o1)  # the standing start is its own mirror image
@@ -352,6 +353,38 @@ def test_the_mirror_maps_are_the_robots_mirror_image():
     np.testing.assert_allclose(other, mirrored, rtol=0, atol=1e-5)
     e1.close()
     e2.close()
+
+
+def _turned(env, yaw_deg: float, lift: float = 2.0) -> None:
+    """Turn the robot about the vertical through its pelvis by `yaw_deg` (and lift it off the ground)."""
+    pos, orn = pb.getBasePositionAndOrientation(env._robot, **env._c)
+    _, orn = pb.multiplyTransforms((0, 0, 0), pb.getQuaternionFromEuler((0, 0, math.radians(yaw_deg))), (0, 0, 0), orn)
+    pb.resetBasePositionAndOrientation(env._robot, (pos[0], pos[1], pos[2] + lift), orn, **env._c)
+
+
+def test_the_heading_frame_makes_a_turned_robot_see_what_one_facing_d_sees():
+    yaw = obs_layout(2)["theta_d"].start
+    for heading_frame, clip in ((True, 25.0), (False, None)):
+        envs = [RangerJumpEnv(legs=2, heading_frame=heading_frame, theta_d_clip=clip) for _ in range(2)]
+        for e, turn in zip(envs, (0.0, 100.0)):
+            e.reset(seed=3)  # the same start (joint noise), then one of them turned by 100 degrees
+            _turned(e, turn)
+        rng, a, diffs = np.random.default_rng(2), np.zeros(16), []
+        for _ in range(5):  # the same actions in the air: the same motion, 100 degrees apart
+            a = np.clip(0.5 * a + 0.25 * rng.normal(size=16), -1, 1)
+            (o0, *_, i0), (o1, *_, i1) = (e.step(a) for e in envs)
+            assert math.degrees(i1["yaw"] - i0["yaw"]) == pytest.approx(100.0, abs=1e-3)  # info's yaw: not clipped
+            diffs.append(np.abs(np.delete(o1 - o0, yaw)))
+            if heading_frame:
+                assert o1[yaw] == pytest.approx(math.radians(25.0))  # seen clipped to theta_d_clip
+        if heading_frame:
+            assert max(d.max() for d in diffs) < 1e-4  # every other input the same
+        else:  # world frame: the body quaternions and angular velocities differ
+            assert min((d > 0.01).sum() for d in diffs) > 20
+        for e in envs:
+            e.close()
+    with pytest.raises(ValueError, match="theta_d_clip must be"):
+        RangerJumpEnv(legs=2, theta_d_clip=0.0)
 
 
 def test_soft_yaw_scales_the_height_reward_past_the_facing_gate():

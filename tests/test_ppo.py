@@ -164,23 +164,27 @@ def test_two_legged_defaults_are_resolved_and_recorded(tmp_path):
     assert config["exploration"] == "mirror" and config["switch_env_kwargs"] == ppo_jump.SWITCH_DEFAULTS[2]
     assert config["env_config"]["p_fall"] == 300.0 and config["env_config"]["h_stimulus"] == -0.10
     assert config["ppo"]["anneal_lr_to"] == ppo_jump.ANNEAL_LR_TO[2] > 0
-    assert config["env_kwargs"] == {"randomize_dynamics": 0.15} and config["env_config"]["randomize_dynamics"] == 0.15
+    assert config["env_kwargs"] == ppo_jump.TRAIN_ENV_DEFAULTS[2] and config["env_config"]["randomize_dynamics"] == 0.15
+    assert config["env_config"]["heading_frame"] is True and config["env_config"]["theta_d_clip"] == 25.0
+    assert config["symmetric_policy"] is True
     one = ppo_jump.train(tiny_args(tmp_path, legs=1, total_timesteps=512, save_every=512))
     config = json.loads((one / "config.json").read_text())
     assert config["exploration"] == "independent" and config["switch_env_kwargs"] == {}
     assert config["env_config"]["p_fall"] == 100.0 and config["ppo"]["anneal_lr_to"] == 0.0
     assert config["env_kwargs"] == {} and config["env_config"]["randomize_dynamics"] == 0.0
+    assert config["env_config"]["heading_frame"] is False and config["symmetric_policy"] is False
     # what is given wins over the robot's default, and the rest of the defaults stay
     given = ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=512, save_every=512, run_name="given",
                                      env_kwargs='{"randomize_dynamics": 0.05, "k_h": 40}', anneal_lr_to=1.0))
     config = json.loads((given / "config.json").read_text())
-    assert config["env_kwargs"] == {"randomize_dynamics": 0.05, "k_h": 40} and config["ppo"]["anneal_lr_to"] == 1.0
+    assert config["env_kwargs"] == {**ppo_jump.TRAIN_ENV_DEFAULTS[2], "randomize_dynamics": 0.05, "k_h": 40}
+    assert config["ppo"]["anneal_lr_to"] == 1.0
     # the same command resumes: --env-kwargs is the one given, before the robot's defaults were added to it
     some = dict(legs=2, total_timesteps=512, save_every=512, run_name="some", env_kwargs='{"k_h": 40}')
     ppo_jump.train(tiny_args(tmp_path, **some))
     ppo_jump.train(tiny_args(tmp_path, **{**some, "total_timesteps": 1024}, resume=True))
     config = json.loads((tmp_path / "some" / "config.json").read_text())
-    assert config["env_kwargs"] == {"randomize_dynamics": 0.15, "k_h": 40} and len(config["resumed"]) == 1
+    assert config["env_kwargs"] == {**ppo_jump.TRAIN_ENV_DEFAULTS[2], "k_h": 40} and len(config["resumed"]) == 1
     with pytest.raises(ppo_jump.UsageError, match=re.escape("--env-kwargs is {'k_h': 50} but the run was made with")):
         ppo_jump.train(tiny_args(tmp_path, **{**some, "total_timesteps": 1024, "env_kwargs": '{"k_h": 50}'},
                                  resume=True))  # fmt: skip
@@ -195,7 +199,8 @@ def test_a_run_saved_before_a_setting_existed_resumes_without_it(tmp_path, capsy
     ckpt = torch.load(ckpt_path, weights_only=True)
     for name in ("exploration", "switch_env_kwargs", "init_from", "anneal_lr_to"):
         del ckpt["config"][name]
-    ckpt["config"]["env_kwargs"], ckpt["config"]["env_config"]["randomize_dynamics"] = {}, 0.0  # before it existed
+    ckpt["config"]["env_kwargs"] = {}  # before the two-legged TRAIN_ENV_DEFAULTS existed
+    ckpt["config"]["env_config"].update(randomize_dynamics=0.0, heading_frame=False, theta_d_clip=None)
     del ckpt["config"]["env_config"]["soft_gates"]  # an env argument added since
     torch.save(ckpt, ckpt_path)
     args = tiny_args(tmp_path, legs=2, total_timesteps=1024, save_every=512, resume=True)
@@ -308,7 +313,7 @@ def test_a_symmetric_policy_acts_on_the_mirrored_state_with_the_mirrored_action(
         plain.load_state_dict(agent.state_dict())  # the same weights, without the symmetry: not symmetric
         assert (plain.get_value(z_t) - plain.get_value(agent.normalize(torch.from_numpy(mirrored)))).abs().max() > 1e-3
     run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, t_a=50.0, total_timesteps=1024, save_every=512,
-                                       symmetric_policy=True))  # fmt: skip
+                                       symmetric_policy="on"))  # fmt: skip
     ckpt = ppo_jump.load_checkpoint(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
     assert ckpt["config"]["symmetric_policy"] is True and ckpt["config"]["ppo"]["symmetric_policy"] is True
     loaded = ppo_jump.agent_from_checkpoint(ckpt)
@@ -318,8 +323,24 @@ def test_a_symmetric_policy_acts_on_the_mirrored_state_with_the_mirrored_action(
 
 
 def test_symmetric_policy_needs_two_legs():
-    r = run_cli("--legs", "1", "--symmetric-policy")
-    assert r.returncode != 0 and "--symmetric-policy needs two legs" in r.stderr and "Traceback" not in r.stderr
+    r = run_cli("--legs", "1", "--symmetric-policy", "on")
+    assert r.returncode != 0 and "--symmetric-policy on needs two legs" in r.stderr and "Traceback" not in r.stderr
+    r = run_cli("--legs", "2", "--symmetric-policy", "yes")
+    assert r.returncode != 0 and "--symmetric-policy must be one of auto, on, off" in r.stderr
+
+
+def test_symmetric_policy_auto_is_on_for_two_legs_and_a_run_keeps_its_own(tmp_path):
+    assert [ppo_jump.resolved_symmetric_policy(legs, "auto") for legs in (1, 2)] == [False, True]
+    assert ppo_jump.resolved_symmetric_policy(2, "off") is False and ppo_jump.resolved_symmetric_policy(2, True)
+    run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=512, save_every=512, symmetric_policy="off"))
+    assert json.loads((run_dir / "config.json").read_text())["symmetric_policy"] is False
+    saved = dict(ppo_jump.load_checkpoint(run_dir / "checkpoints" / "ckpt_000000512.pt")["config"])
+    for given, kept in (("auto", False), ("off", False)):  # left out, or the run's own: the run's own
+        args = tiny_args(tmp_path, legs=2, total_timesteps=1024, resume=True, symmetric_policy=given)
+        ppo_jump.resume_settings(args, dict(saved))
+        assert args.symmetric_policy is kept
+    with pytest.raises(ppo_jump.UsageError, match="--symmetric-policy is True but the run was made with False"):
+        ppo_jump.resume_settings(tiny_args(tmp_path, legs=2, resume=True, symmetric_policy="on"), dict(saved))
 
 
 # ---------------------------------------------------------------- reproducibility
