@@ -2,6 +2,7 @@
 
     python evaluate.py jump-test CKPT [--seeds 10] [--gui] [--gif jump.gif]   # the 30-s jump test (Sect. 5)
     python evaluate.py jump-test CKPT --seeds 10 --env-kwargs '{"physics_hz": 3000}'  # ... in another world
+    python evaluate.py jump-test CKPT --seeds 10 --start-yaw 180   # ... started turned away from d (two legs)
     python evaluate.py robustness CKPT       # finer solves and perturbed worlds, into the run folder
     python evaluate.py filmstrip CKPT --out strip.png [--gif jump.gif]        # Fig. 5/7-style snapshots
     python evaluate.py switch CKPT --to 50   # what a curriculum switch does to the policy's torque inputs
@@ -161,24 +162,26 @@ def standing_start(env_kwargs: dict[str, Any]) -> dict[str, Any]:
 
 
 def jump_test_env(legs: int, t_a: float, seconds: float, env_kwargs: dict[str, Any], render_mode: str | None = None,
-             make_env=RangerJumpEnv) -> Any:  # fmt: skip
-    """The env of a jump test: the run's settings at T_A, started standing, `seconds` long."""
-    return make_env(legs=legs, torque_limit=t_a, render_mode=render_mode,
-                    **{**env_kwargs, **standing_start(env_kwargs), "max_episode_seconds": seconds})  # fmt: skip
+             make_env=RangerJumpEnv, start_yaw: float = 0.0) -> Any:  # fmt: skip
+    """The env of a jump test: the run's settings at T_A, started standing (facing d, or with `start_yaw` > 0
+    turned by U(-start_yaw, start_yaw) degrees), `seconds` long."""
+    turned = {"reset_yaw": start_yaw} if start_yaw > 0 else {}
+    start = {**standing_start(env_kwargs), **turned, "max_episode_seconds": seconds}
+    return make_env(legs=legs, torque_limit=t_a, render_mode=render_mode, **{**env_kwargs, **start})
 
 
 def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, Any], seed: int = 0,
               render_mode: str | None = None, frames: list | None = None,
-              make_env=RangerJumpEnv) -> dict[str, float]:  # fmt: skip
+              make_env=RangerJumpEnv, start_yaw: float = 0.0) -> dict[str, float]:  # fmt: skip
     """Roll out the mean action for `seconds` at T_A; the paper's figure is max_jump_height.
 
     num_jumps counts the flights of `find_flights`; airtime is every step in the air.
     first_jump_height is the apex of the first flight that rises above the start (a drop, the feet
     leaving the ground as the robot falls into its crouch, does not): a jump from standing, the
     figure to hold beside a single open-loop jump (bound.py). `frames` (a list) collects rendered
-    images when given.
+    images when given. With `start_yaw` > 0 (two legs) the robot starts turned, and start_yaw_deg says by how much.
     """
-    env = jump_test_env(legs, t_a, seconds, env_kwargs, render_mode, make_env)
+    env = jump_test_env(legs, t_a, seconds, env_kwargs, render_mode, make_env, start_yaw)
     trace = rollout(env, act, env.max_steps, seed, render_all=frames is not None)
     env.close()
     if frames is not None:
@@ -193,6 +196,7 @@ def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, 
         "num_jumps": len(flights),
         "fell": int(trace.terminated),
         **stability(trace),
+        **({"start_yaw_deg": math.degrees(trace.pelvis_rpy[0][2])} if start_yaw > 0 else {}),
     }
 
 
@@ -566,6 +570,9 @@ class JumpTestArgs:
     env_kwargs: str = "{}"
     """JSON object of env settings that replace the trained ones for this test, to probe a policy in a
     world it was not trained in: e.g. '{"physics_hz": 3000}', '{"solver_iterations": 20}', '{"friction": 0.8}'"""
+    start_yaw: float = 0.0
+    """two legs: start turned, facing U(-this, this) degrees away from d (each reset seed draws its own), to
+    probe a policy in the turned states a long test may reach; 0: facing d, the paper's test"""
 
 
 def changed_env(env_config: dict[str, Any], legs: int, torque_limit: float, text: str) -> dict[str, Any]:
@@ -586,10 +593,13 @@ def run_jump_test_command(args: JumpTestArgs) -> int:
         raise UsageError(f"--seeds must be >= 0 and goes without --gui and --gif, got {args.seeds}")
     act, cfg, env_config = _policy(args.checkpoint)
     env_config = changed_env(env_config, cfg["legs"], cfg["t_a"], args.env_kwargs)
+    if not (math.isfinite(args.start_yaw) and 0 <= args.start_yaw <= 180) or (args.start_yaw and cfg["legs"] != 2):
+        raise UsageError(f"--start-yaw must be in [0, 180] degrees, and 0 for one leg, got {args.start_yaw}")
     if args.seeds:
         results = []
         for seed in range(args.seeds):
-            results.append(jump_test(act, cfg["legs"], cfg["t_a"], args.seconds, env_config, seed=seed))
+            results.append(jump_test(act, cfg["legs"], cfg["t_a"], args.seconds, env_config, seed=seed,
+                                     start_yaw=args.start_yaw))  # fmt: skip
             line = {"checkpoint": str(args.checkpoint), "torque_limit": cfg["t_a"], "seed": seed, **results[-1]}
             print(json.dumps(line), flush=True)
         fell = sum(r["fell"] for r in results)
@@ -605,7 +615,7 @@ def run_jump_test_command(args: JumpTestArgs) -> int:
     mode = "human" if args.gui else ("rgb_array" if args.gif else None)
     try:
         result = jump_test(act, cfg["legs"], cfg["t_a"], args.seconds, env_config, seed=cfg["seed"],
-                           render_mode=mode, frames=frames)  # fmt: skip
+                           render_mode=mode, frames=frames, start_yaw=args.start_yaw)  # fmt: skip
     except ValueError as e:  # e.g. --gui without a display
         raise UsageError(str(e)) from None
     print(json.dumps({"checkpoint": str(args.checkpoint), "torque_limit": cfg["t_a"], **result}))

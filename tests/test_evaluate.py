@@ -161,7 +161,18 @@ def test_jump_tests_start_standing_whatever_the_training_start() -> None:
     env = evaluate.RangerJumpEnv(legs=2)
     facing = evaluate.jump_test(still, 2, 50.0, 0.5, {"reset_yaw": 0.0})
     assert evaluate.jump_test(still, 2, 50.0, 0.5, {"reset_yaw": 40.0}) == facing  # starts facing d
+    assert "start_yaw_deg" not in facing
+    turned = [evaluate.jump_test(still, 2, 50.0, 0.5, {}, seed=s, start_yaw=90.0)["start_yaw_deg"] for s in range(4)]
+    assert all(abs(y) <= 90.0 for y in turned) and max(abs(y) for y in turned) > 5.0 and len(set(turned)) == 4
     env.close()
+
+
+def test_start_yaw_is_for_two_legs_only(capsys: pytest.CaptureFixture[str]) -> None:
+    jump = str(ROOT / "results" / "bounds" / "bound_1leg_100.json")
+    for value in ("30", "-1", "200"):
+        assert evaluate.main(["jump-test", jump, "--seconds", "0.2", "--start-yaw", value]) == 2
+        err = capsys.readouterr().err
+        assert "--start-yaw must be in [0, 180] degrees, and 0 for one leg" in err and err.count("\n") == 1
 
 
 def test_command_line_errors_are_one_line(capsys: pytest.CaptureFixture[str]) -> None:
