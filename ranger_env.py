@@ -239,7 +239,7 @@ NOT_ENV_KWARGS = ("legs", "torque_limit", "render_mode")
 TEST_START = {"reset_drop_height": 0.0, "reset_yaw": 0.0, "randomize_dynamics": 0.0}
 
 
-def heading_frame(orn: np.ndarray, ang: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+def to_heading_frame(orn: np.ndarray, ang: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
     """World-frame body quaternions (x, y, z, w) and angular velocities (rows) about the heading frame:
     the world frame turned about the vertical by `yaw` [rad]. q_heading = q_z(-yaw) * q_world, and
     w_heading = R_z(-yaw) w_world."""
@@ -807,7 +807,7 @@ class RangerJumpEnv(gym.Env):
         rel[n:] -= rel[n - 1]  # leg-link velocities relative to the pelvis
         yaw = math.atan2(rot[1, 0], rot[0, 0])
         if self.heading_frame:  # Theta, Theta_dot about axes that turn with the pelvis' yaw (see the table)
-            orn, ang = heading_frame(orn, ang, yaw)
+            orn, ang = to_heading_frame(orn, ang, yaw)
         seen_yaw = yaw if self.theta_d_clip is None else min(max(yaw, -self.theta_d_clip), self.theta_d_clip)
         obs = np.concatenate([
             (h, 1.0, 0.0, 0.0, seen_yaw),  # h, d, theta_d
