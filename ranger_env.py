@@ -307,12 +307,13 @@ class RangerJumpEnv(gym.Env):
     | p_dot | 22-36 | 38-64 | pelvis velocity, then leg-link origin velocities minus it, pelvis axes, L x 3 | m/s |
     | Theta | 37-56 | 65-100 | body orientations, world frame, quaternion (x, y, z, w), L x 4 | - |
     | Theta_dot | 57-71 | 101-127 | body angular velocities, world frame, L x 3 | rad/s |
+    | a | 72-74 | 128-135 | joint torques applied in the last substep / T_max, joint order above | - |
+    `obs_layout(legs)` returns these ranges as slices.
     With `heading_frame`, Theta and Theta_dot are about the heading frame instead: the world frame
     turned about the vertical by the pelvis' yaw (theta_d), so that a robot turned by any angle sees
     the same Theta and Theta_dot as one facing d, and only theta_d says which way it faces. With
-    `theta_d_clip`, the observed theta_d is clipped to +-theta_d_clip (info["yaw"] is not).
-    | a | 72-74 | 128-135 | joint torques applied in the last substep / T_max, joint order above | - |
-    `obs_layout(legs)` returns these ranges as slices.
+    `theta_d_clip`, the observed theta_d is clipped to +-theta_d_clip (info["yaw"], which the facing
+    gate reads, is not).
 
     ## Rewards, eqs. (3)-(6), (9)
     `r = r_height + r_angular + r_fall`, each term also in `info` as `reward_<term>`:
