@@ -24,7 +24,8 @@ seeds with a shaded band (min-max by default, `--band std` for mean +- 1 sample 
 checkpoint steps differ are linearly interpolated onto the union of their steps, restricted to the
 range every seed covers, so each point averages all n seeds and nothing is extrapolated.
 
-The table subcommand prints one row per run: its command, seed, steps, training wall time, the
+The table subcommand prints one row per run: its command (and each resume that changed a flag
+other than where or how fast it runs), seed, steps, training wall time, the
 last jump test (max jump height, foot clearance, flights, fall), the best jump test, and the
 paper's number for that experiment.
 
@@ -39,6 +40,7 @@ import fnmatch
 import json
 import math
 import re
+import shlex
 import sys
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -833,6 +835,42 @@ def bound_text(height: float, legs: int, t_a: float, bounds: dict[tuple[int, flo
     return f"{height / bounds[(legs, t_a)]:.2f} (bound {bounds[(legs, t_a)]:.2f} m)"
 
 
+# Flags that say where or how fast a run ran, not what it learned: a resume that changes only these
+# (or adds --resume) is the same experiment. Each takes one value.
+PLACE_FLAGS = ("--cpus", "--num-workers", "--update-threads", "--results-dir", "--run-name", "--save-every")
+
+
+def learning_flags(command: str) -> list[str]:
+    """The tokens of a ppo_jump.py command that set what the run learns (PLACE_FLAGS and --resume dropped)."""
+    try:
+        tokens = shlex.split(command)
+    except ValueError:
+        return command.split()
+    kept, skip = [], False
+    for token in tokens:
+        name = token.split("=", 1)[0]
+        if skip:
+            skip = False
+        elif name in PLACE_FLAGS:
+            skip = "=" not in token
+        elif token != "--resume":
+            kept.append(token)
+    return kept
+
+
+def changed_resumes(config: dict[str, Any]) -> list[tuple[int, str]]:
+    """(step, command) of each resume whose learning flags differ from those the run had until then."""
+    current = learning_flags(str(config.get("command", "")))
+    out = []
+    for entry in config.get("resumed", []) or []:
+        command = str(entry.get("command", ""))
+        flags = learning_flags(command)
+        if flags != current:
+            out.append((int(entry.get("global_step", 0)), command))
+            current = flags
+    return out
+
+
 def run_table(runs: Sequence[Run], root: Path) -> str:
     """One Markdown row per run, in the order of `runs`."""
     bounds = read_bounds(root / BOUNDS_FOLDER)
@@ -856,7 +894,9 @@ def run_table(runs: Sequence[Run], root: Path) -> str:
             best = "values missing"
         paper = PAPER_RESULTS.get((run.legs, run.t_e, run.t_a), "-")
         config = run.config
-        command = str(config.get("command", "-")).replace("|", "\\|")
+        command = f"`{config.get('command', '-')}`" + "".join(
+            f", resumed at {step / 1e6:.2f}M as `{text}`" for step, text in changed_resumes(config))
+        command = command.replace("|", "\\|")
         name = str(run.folder.relative_to(root)) if run.folder != root else run.name
         done = int(steps[-1]) if len(steps) else 0
         total = config.get("total_timesteps")
@@ -867,7 +907,7 @@ def run_table(runs: Sequence[Run], root: Path) -> str:
         lines.append(
             f"| {name} | {describe_experiment(run)} | {run.seed if run.seed is not None else '-'} | "
             f"{steps_text} | {wall} | {last} | {best} | {robustness_text(run.folder)} | {ratio} | {paper} | "
-            f"`{command}` |"
+            f"{command} |"
         )
     return "\n".join(lines)
 

@@ -537,6 +537,22 @@ def test_table_marks_unfinished_runs(tmp_path: Path) -> None:
     assert "| 30,000,000 of 40,000,000 (unfinished) |" in out
 
 
+def test_table_names_resumes_that_changed_what_the_run_learns(tmp_path: Path) -> None:
+    write_run(tmp_path / "a")
+    config = json.loads((tmp_path / "a" / "config.json").read_text())
+    base = "python ppo_jump.py --legs 2 --t-a 50 --cpus 2"
+    resumed = [
+        {"global_step": 1 * M, "command": "python ppo_jump.py --legs 2 --t-a 50 --cpus 1 --resume"},  # place only
+        {"global_step": 2 * M, "command": "python ppo_jump.py --legs 2 --t-a 50 --resume --ent-coef 0.01"},
+        {"global_step": 3 * M, "command": "python ppo_jump.py --legs 2 --t-a 50 --resume --ent-coef 0.01 --cpus=2"},
+    ]
+    (tmp_path / "a" / "config.json").write_text(json.dumps({**config, "command": base, "resumed": resumed}))
+    code, out, err = run_main(["table", str(tmp_path)])
+    assert code == 0, err
+    row = [line for line in out.splitlines() if line.startswith("| a ")][0]
+    assert row.endswith(f"`{base}`, resumed at 2.00M as `{resumed[1]['command']}` |")
+
+
 def test_table_of_a_missing_folder_exits_2(tmp_path: Path) -> None:
     code, _, err = run_main(["table", str(tmp_path / "nope")])
     assert code == 2 and err.startswith("error: ")
