@@ -836,8 +836,10 @@ def bound_text(height: float, legs: int, t_a: float, bounds: dict[tuple[int, flo
 
 
 # Flags that say where or how fast a run ran, not what it learned: a resume that changes only these
-# (or adds --resume) is the same experiment. Each takes one value.
-PLACE_FLAGS = ("--cpus", "--num-workers", "--update-threads", "--results-dir", "--run-name", "--save-every")
+# (or adds --resume) is the same experiment. Each takes one value. The value-taking ones of ppo_jump.py's
+# RUN_ONLY_FLAGS (kept by hand: importing it would load torch into this log reader), and --save-every.
+PLACE_FLAGS = ("--cpus", "--env-groups", "--num-workers", "--update-threads", "--results-dir", "--run-name",
+               "--save-every")  # fmt: skip
 
 
 def learning_flags(command: str) -> list[str]:
