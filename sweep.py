@@ -1,12 +1,13 @@
 """The paper's experiment grid over seeds, on this machine or on a Slurm cluster (through submitit).
 
     python sweep.py launch --experiments 1leg --seeds 1 2 3 --total-timesteps 6000000
-    python sweep.py launch --experiments 2leg --seeds 1 2 --total-timesteps 10000000
+    python sweep.py launch --experiments 2leg --seeds 1 2 --total-timesteps 10000000 --curriculum-steps 3000000
     python sweep.py launch --launcher slurm --partition cpu --time-min 240 --cpus-per-job 4
     python sweep.py status runs/grid
 
 Every run is one `ppo_jump.py` run in OUT_DIR/<experiment>_s<seed>/, with the paper's 1:2 ratio of the
-curriculum's stages kept at any scale: `--total-timesteps 6000000` gives 2M steps at T_E and 4M at T_A.
+curriculum's stages kept at any scale: `--total-timesteps 6000000` gives 2M steps at T_E and 4M at T_A
+(`--curriculum-steps` sets stage 1 instead).
 
 `launch` is idempotent: a finished run is skipped, an unfinished one resumes from its last
 checkpoint (`--resume`), a run already queued or running is left alone. Run it again after a crash,
@@ -81,6 +82,7 @@ class RunSpec:
     save_every: int
     extra_args: tuple[str, ...] = ()
     robustness_seeds: int = 5  # the robustness report of the final checkpoint, from this many reset seeds; 0: none
+    curriculum_steps: int = 0  # steps at T_E (and where a two-legged run's reward tightens); 0: a third of the run
 
     @property
     def name(self) -> str:
@@ -97,7 +99,7 @@ class RunSpec:
         if t_e is not None:  # the paper's 10M + 20M, scaled: a third of the run at T_E
             cmd += ["--t-e", f"{t_e:g}"]
         if t_e is not None or legs == 2:  # two legs without the curriculum too: their reward tightens at that step
-            cmd += ["--curriculum-steps", str(round(self.total_timesteps / 3))]
+            cmd += ["--curriculum-steps", str(self.curriculum_steps or round(self.total_timesteps / 3))]
         cmd += ["--total-timesteps", str(self.total_timesteps), "--seed", str(self.seed),
                 "--results-dir", repo_relative(self.out_dir), "--run-name", self.name,
                 "--save-every", str(self.save_every), "--cpus", str(cpus), *self.extra_args, "--resume"]  # fmt: skip
@@ -111,7 +113,8 @@ class RunSpec:
 
 
 def grid(experiments: list[str], seeds: list[int], total_timesteps: int, out_dir: Path, save_every: int,
-         extra_args: tuple[str, ...] = (), robustness_seeds: int = 5) -> list[RunSpec]:  # fmt: skip
+         extra_args: tuple[str, ...] = (), robustness_seeds: int = 5,
+         curriculum_steps: int = 0) -> list[RunSpec]:  # fmt: skip
     names: list[str] = []
     for e in experiments:
         if e in GROUPS:
@@ -125,13 +128,16 @@ def grid(experiments: list[str], seeds: list[int], total_timesteps: int, out_dir
     if total_timesteps < 3:
         raise UsageError(f"--total-timesteps must be >= 3 (a third of it is the curriculum's first stage), "
                          f"got {total_timesteps}")  # fmt: skip
+    if not 0 <= curriculum_steps < total_timesteps:
+        raise UsageError(f"--curriculum-steps must be >= 0 and below --total-timesteps ({total_timesteps:,}; 0: a "
+                         f"third of it), got {curriculum_steps:,}")  # fmt: skip
     if save_every <= 0:
         raise UsageError(f"--save-every must be > 0, got {save_every}")
     if robustness_seeds < 0:
         raise UsageError(f"--robustness-seeds must be >= 0 (0: no report), got {robustness_seeds}")
     out = str(out_dir.resolve())
     # seed-major: a grid stopped halfway has every experiment of the first seeds
-    return [RunSpec(n, s, total_timesteps, out, save_every, tuple(extra_args), robustness_seeds)
+    return [RunSpec(n, s, total_timesteps, out, save_every, tuple(extra_args), robustness_seeds, curriculum_steps)
             for s in seeds for n in names]  # fmt: skip
 
 
@@ -364,6 +370,9 @@ class LaunchArgs:
     """seeds of every experiment"""
     total_timesteps: int = 6_000_000
     """steps per run; a curriculum spends a third at T_E (the paper's 10M + 20M is 30000000)"""
+    curriculum_steps: int = 0
+    """steps at T_E of a curriculum run (two legs: also where the reward tightens without one); 0: a third of
+    --total-timesteps"""
     out_dir: Path = Path("runs/grid")
     """the grid's folder: one run folder per experiment and seed, the job records, submitit's logs"""
     save_every: int = 1_000_000
@@ -413,7 +422,7 @@ def check_launch(args: LaunchArgs) -> list[RunSpec]:
     if clash:
         raise UsageError(f"--ppo-args may not set {', '.join(clash)}: the sweep sets them (use its own flags)")
     return grid(args.experiments, args.seeds, args.total_timesteps, args.out_dir, args.save_every, extra,
-                args.robustness_seeds)
+                args.robustness_seeds, args.curriculum_steps)
 
 
 def run_launch(args: LaunchArgs) -> int:

@@ -38,6 +38,8 @@ def test_the_grid_keeps_the_papers_stage_ratio_and_names_runs_like_the_trainer(t
     assert "--t-e" not in no_curriculum and "--curriculum-steps" not in no_curriculum
     two_legs_alone = next(s for s in specs if s.experiment == "2leg_ta50").command(cpus=1)  # its reward switch
     assert "--t-e" not in two_legs_alone and two_legs_alone[two_legs_alone.index("--curriculum-steps") + 1] == "2000000"
+    own = sweep.grid(["2leg"], [1], 10_000_000, tmp_path, 1_000_000, curriculum_steps=3_000_000)  # the 10M command's
+    assert {s.command(cpus=1)[s.command(cpus=1).index("--curriculum-steps") + 1] for s in own} == {"3000000"}
     for s in specs:  # the names are ppo_jump.py's own defaults for these flags
         import ppo_jump
 
@@ -84,6 +86,7 @@ def test_claim_verdicts_need_every_seed_on_one_side():
         (["--launcher", "pbs"], "--launcher must be local or slurm"),
         (["--ppo-args=--seed 3"], "--ppo-args may not set --seed"),
         (["--ppo-args=--num-envs '4"], "--ppo-args is not a valid"),
+        (["--curriculum-steps", "6000000"], "--curriculum-steps must be >= 0 and below --total-timesteps"),
     ],
 )
 def test_bad_input_gives_one_line(tmp_path, args, message):
