@@ -34,7 +34,7 @@ from typing import Annotated, Any
 import numpy as np
 import tyro
 
-from ranger_env import SCRIPTED_JUMPS, TEST_START, RangerJumpEnv, pb  # pb: pybullet, imported without its banner
+from ranger_env import SCRIPTED_JUMPS, TEST_START, RangerJumpEnv, obs_layout, pb  # pb: pybullet, no banner
 
 # ============================================================================ one rollout, one flight
 MIN_FLIGHT_SECONDS = 0.06  # a flight shorter than this (3 control steps) is contact chatter, not a jump
@@ -162,17 +162,20 @@ def standing_start(env_kwargs: dict[str, Any]) -> dict[str, Any]:
 
 
 def jump_test_env(legs: int, t_a: float, seconds: float, env_kwargs: dict[str, Any], render_mode: str | None = None,
-             make_env=RangerJumpEnv, start_yaw: float = 0.0) -> Any:  # fmt: skip
-    """The env of a jump test: the run's settings at T_A, started standing (facing d, or with `start_yaw` > 0
-    turned by U(-start_yaw, start_yaw) degrees), `seconds` long."""
+                  make_env=RangerJumpEnv, start_yaw: float = 0.0, overrides: dict[str, Any] | None = None) -> Any:
+    """The env of a jump test: the run's settings (`env_kwargs`) at T_A, started standing (facing d, or with
+    `start_yaw` > 0 turned by U(-start_yaw, start_yaw) degrees), without the training-only options
+    (`TEST_START`), `seconds` long; then `overrides`, the test's own changes (another solve, sensor noise)."""
     turned = {"reset_yaw": start_yaw} if start_yaw > 0 else {}
     start = {**standing_start(env_kwargs), **turned, "max_episode_seconds": seconds}
-    return make_env(legs=legs, torque_limit=t_a, render_mode=render_mode, **{**env_kwargs, **start})
+    settings = {**env_kwargs, **start, **(overrides or {})}
+    return make_env(legs=legs, torque_limit=t_a, render_mode=render_mode, **settings)
 
 
 def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, Any], seed: int = 0,
               render_mode: str | None = None, frames: list | None = None,
-              make_env=RangerJumpEnv, start_yaw: float = 0.0) -> dict[str, float]:  # fmt: skip
+              make_env=RangerJumpEnv, start_yaw: float = 0.0,
+              overrides: dict[str, Any] | None = None) -> dict[str, float]:  # fmt: skip
     """Roll out the mean action for `seconds` at T_A; the paper's figure is max_jump_height.
 
     num_jumps counts the flights of `find_flights`; airtime is every step in the air.
@@ -180,8 +183,9 @@ def jump_test(act, legs: int, t_a: float, seconds: float, env_kwargs: dict[str, 
     leaving the ground as the robot falls into its crouch, does not): a jump from standing, the
     figure to hold beside a single open-loop jump (bound.py). `frames` (a list) collects rendered
     images when given. With `start_yaw` > 0 (two legs) the robot starts turned, and start_yaw_deg says by how much.
+    `overrides` (env settings) are the test's own changes to the run's env (`jump_test_env`).
     """
-    env = jump_test_env(legs, t_a, seconds, env_kwargs, render_mode, make_env, start_yaw)
+    env = jump_test_env(legs, t_a, seconds, env_kwargs, render_mode, make_env, start_yaw, overrides)
     trace = rollout(env, act, env.max_steps, seed, render_all=frames is not None)
     env.close()
     if frames is not None:
@@ -260,8 +264,8 @@ def _one_test(job: tuple) -> tuple[str, int, dict[str, float]]:
 
     checkpoint, name, overrides, seed, seconds = job
     act, cfg = ppo_jump.load_policy(checkpoint)
-    env_config = {**ppo_jump.env_config_of(cfg), **overrides}
-    result = jump_test(act, cfg["legs"], cfg["t_a"], seconds, env_config, seed=seed)
+    result = jump_test(act, cfg["legs"], cfg["t_a"], seconds, ppo_jump.env_config_of(cfg), seed=seed,
+                       overrides=overrides)
     return name, seed, result
 
 
@@ -573,33 +577,71 @@ class JumpTestArgs:
     start_yaw: float = 0.0
     """two legs: start turned, facing U(-this, this) degrees away from d (each reset seed draws its own), to
     probe a policy in the turned states a long test may reach; 0: facing d, the paper's test"""
+    hold_inputs_below: float = 0.0
+    """probe which inputs the policy reads: hold every observation value whose standard deviation in training
+    (the run's normaliser) is below this, in the value's own unit, at its training mean, whatever the env
+    (and --env-kwargs' obs_noise) gives; 0: none. A change of the policy, not a trained result"""
 
 
-def changed_env(env_config: dict[str, Any], legs: int, torque_limit: float, text: str) -> dict[str, Any]:
-    """`env_config` with the settings of the JSON object `text` replaced, each checked by the env's rules."""
+def holding_inputs(checkpoint: Path, below: float):
+    """The mean-action policy of a ppo_jump.py checkpoint with its near-constant inputs held (`hold_inputs_below`),
+    and the indices of the held inputs."""
+    import torch
+
+    import ppo_jump
+
+    if checkpoint.suffix == ".json":
+        raise UsageError("--hold-inputs-below needs a ppo_jump.py checkpoint (.pt), not an open-loop jump (.json)")
+    try:
+        ppo_jump.load_policy(checkpoint)  # checked as every replay is
+    except ppo_jump.UsageError as e:
+        raise UsageError(str(e)) from None
+    agent = ppo_jump.agent_from_checkpoint(ppo_jump.load_checkpoint(checkpoint))
+    held = torch.sqrt(agent.obs_rms.var) < below
+    mean = agent.obs_rms.mean
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        x = torch.as_tensor(obs, dtype=torch.float64).reshape(1, -1).clone()
+        x[0, held] = mean[held]  # normalised to exactly 0
+        with torch.no_grad():
+            return agent.mean_action(agent.normalize(x))[0].numpy()
+
+    return act, torch.nonzero(held).flatten().tolist()
+
+
+def env_overrides(env_config: dict[str, Any], legs: int, torque_limit: float, text: str) -> dict[str, Any]:
+    """The settings of the JSON object `text`, to replace those of `env_config` in a test, each checked by the
+    env's rules."""
     import ppo_jump
 
     try:
-        changed = {**env_config, **ppo_jump.parse_env_kwargs(text)}
-        ppo_jump.full_env_config(legs, torque_limit, changed)  # checks every value as a new run's --env-kwargs
+        overrides = ppo_jump.parse_env_kwargs(text)
+        ppo_jump.full_env_config(legs, torque_limit, {**env_config, **overrides})  # checked as a new run's
     except ppo_jump.UsageError as e:
         raise UsageError(str(e)) from None
-    return changed
+    return overrides
 
 
 def run_jump_test_command(args: JumpTestArgs) -> int:
     _check_seconds(args.seconds)
     if args.seeds < 0 or (args.seeds and (args.gui or args.gif)):
         raise UsageError(f"--seeds must be >= 0 and goes without --gui and --gif, got {args.seeds}")
+    if not (math.isfinite(args.hold_inputs_below) and args.hold_inputs_below >= 0):
+        raise UsageError(f"--hold-inputs-below must be a finite standard deviation >= 0, got {args.hold_inputs_below}")
     act, cfg, env_config = _policy(args.checkpoint)
-    env_config = changed_env(env_config, cfg["legs"], cfg["t_a"], args.env_kwargs)
+    overrides = env_overrides(env_config, cfg["legs"], cfg["t_a"], args.env_kwargs)
+    if args.hold_inputs_below > 0:
+        act, held = holding_inputs(args.checkpoint, args.hold_inputs_below)
+        parts = {name: sum(s.start <= i < s.stop for i in held) for name, s in obs_layout(cfg["legs"]).items()}
+        print(f"held {len(held)} inputs at their training mean (std below {args.hold_inputs_below:g}): "
+              + ", ".join(f"{n} {k}" for n, k in parts.items() if k), file=sys.stderr)  # fmt: skip
     if not (math.isfinite(args.start_yaw) and 0 <= args.start_yaw <= 180) or (args.start_yaw and cfg["legs"] != 2):
         raise UsageError(f"--start-yaw must be in [0, 180] degrees, and 0 for one leg, got {args.start_yaw}")
     if args.seeds:
         results = []
         for seed in range(args.seeds):
             results.append(jump_test(act, cfg["legs"], cfg["t_a"], args.seconds, env_config, seed=seed,
-                                     start_yaw=args.start_yaw))  # fmt: skip
+                                     start_yaw=args.start_yaw, overrides=overrides))  # fmt: skip
             line = {"checkpoint": str(args.checkpoint), "torque_limit": cfg["t_a"], "seed": seed, **results[-1]}
             print(json.dumps(line), flush=True)
         fell = sum(r["fell"] for r in results)
@@ -615,13 +657,13 @@ def run_jump_test_command(args: JumpTestArgs) -> int:
     mode = "human" if args.gui else ("rgb_array" if args.gif else None)
     try:
         result = jump_test(act, cfg["legs"], cfg["t_a"], args.seconds, env_config, seed=cfg["seed"],
-                           render_mode=mode, frames=frames, start_yaw=args.start_yaw)  # fmt: skip
+                           render_mode=mode, frames=frames, start_yaw=args.start_yaw, overrides=overrides)  # fmt: skip
     except ValueError as e:  # e.g. --gui without a display
         raise UsageError(str(e)) from None
     print(json.dumps({"checkpoint": str(args.checkpoint), "torque_limit": cfg["t_a"], **result}))
     print(describe_jump_test(result))
     if args.gif and frames:
-        save_gif(frames, 1.0 / env_config.get("control_hz", 50), args.gif)
+        save_gif(frames, 1.0 / {**env_config, **overrides}.get("control_hz", 50), args.gif)
         print(f"wrote {args.gif} ({len(frames)} frames)")
     return 0
 

@@ -235,8 +235,9 @@ ENV_ARGS = tuple(_ARG_RULES)
 # Arguments the trainer and the jump test set themselves: a run's recorded env config leaves them out.
 NOT_ENV_KWARGS = ("legs", "torque_limit", "render_mode")
 
-# Start options that belong to training only: a jump test (evaluate.py) starts every robot standing.
-TEST_START = {"reset_drop_height": 0.0, "reset_yaw": 0.0, "randomize_dynamics": 0.0}
+# Options that belong to training only: a jump test (evaluate.py) starts every robot standing, on the nominal
+# dynamics, with exact sensors (unless the test itself asks for other settings).
+TEST_START = {"reset_drop_height": 0.0, "reset_yaw": 0.0, "randomize_dynamics": 0.0, "obs_noise": 0.0}
 
 
 def to_heading_frame(orn: np.ndarray, ang: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
@@ -401,7 +402,8 @@ class RangerJumpEnv(gym.Env):
     | motor_strength | 1.0 | factor on every motor's torque (1: T_max as given; 0.9: 10 % weaker motors) |
     | friction | 1.0 | lateral friction of ground and robot links (PyBullet multiplies the two: 1.0) |
     | mass_scale | 1.0 | factor on every link's mass and inertia (rotor inertia excluded) |
-    | obs_noise | 0.0 | std of Gaussian noise added to every observation value, in its own unit |
+    | obs_noise | 0.0 | std of Gaussian noise added to every observation value, in its own unit; in a |
+    |           |     | run's training env: training only (its jump tests see exact values unless asked) |
     | randomize_dynamics | 0.0 | training only: each episode scales the ground's friction, every link's mass and |
     |                    |     | inertia (rotor inertia included) and the motors' strength by factors drawn from |
     |                    |     | U(1 - this, 1 + this), one each; 0: no draw (jump tests always run at 0) |

@@ -13,6 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import evaluate  # noqa: E402
+import ppo_jump  # noqa: E402
 
 H, W = 24, 32
 
@@ -167,6 +168,44 @@ def test_jump_tests_start_standing_whatever_the_training_start() -> None:
     env.close()
 
 
+def test_a_run_trained_with_sensor_noise_is_tested_with_exact_sensors_unless_the_test_adds_noise() -> None:
+    seen: list[np.ndarray] = []
+
+    def recording(obs: np.ndarray) -> np.ndarray:
+        seen.append(obs.copy())
+        return np.zeros(6, dtype=np.float32)  # one leg: 3 joint targets, 3 torque shares
+
+    trained = {"obs_noise": 0.5, "randomize_dynamics": 0.2}
+    env = evaluate.jump_test_env(1, 50.0, 0.2, trained)
+    assert env.obs_noise == 0.0 and env.config["randomize_dynamics"] == 0.0
+    env.close()
+    exact = evaluate.jump_test(recording, 1, 50.0, 0.1, trained)
+    clean, seen[:] = list(seen), []
+    assert evaluate.jump_test(recording, 1, 50.0, 0.1, {}) == exact and np.array_equal(seen, clean)
+    seen.clear()
+    evaluate.jump_test(recording, 1, 50.0, 0.1, trained, overrides={"obs_noise": 0.02})  # the test's own noise
+    assert len(seen) == len(clean) and 0.005 < np.std(np.array(seen) - np.array(clean)) < 0.05
+
+
+def test_held_inputs_are_those_that_hardly_varied_in_training(capsys: pytest.CaptureFixture[str]) -> None:
+    ckpt = ROOT / "results" / "1leg_ta100_s1" / "checkpoints" / "ckpt_003002368.pt"
+    plain, _ = ppo_jump.load_policy(ckpt)
+    none, held_none = evaluate.holding_inputs(ckpt, 1e-12)
+    every, held_every = evaluate.holding_inputs(ckpt, 1e9)
+    rng = np.random.default_rng(0)
+    a, b = (rng.normal(size=len(held_every)).astype(np.float32) for _ in range(2))
+    assert held_none == [] and np.allclose(none(a), plain(a))
+    assert np.array_equal(every(a), every(b)) and not np.allclose(plain(a), plain(b))  # nothing read
+    _, held = evaluate.holding_inputs(ckpt, 0.003)
+    assert 0 < len(held) < len(held_every) and 1 in held  # d (1, 0, 0) never varies
+    for args, message in [(["--hold-inputs-below", "-1"], "--hold-inputs-below must be a finite"),
+                          (["--hold-inputs-below", "0.1"], "needs a ppo_jump.py checkpoint (.pt)")]:
+        jump = str(ROOT / "results" / "bounds" / "bound_1leg_100.json")
+        assert evaluate.main(["jump-test", jump, "--seconds", "0.2", *args]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+
+
 def test_start_yaw_is_for_two_legs_only(capsys: pytest.CaptureFixture[str]) -> None:
     jump = str(ROOT / "results" / "bounds" / "bound_1leg_100.json")
     for value in ("30", "-1", "200"):
@@ -188,11 +227,18 @@ def test_jump_test_env_kwargs_replace_the_trained_settings(monkeypatch: pytest.M
                                                             capsys: pytest.CaptureFixture[str]) -> None:
     jump = str(ROOT / "results" / "bounds" / "bound_1leg_100.json")  # an open-loop jump replays like a checkpoint
     _, _, trained = evaluate._policy(Path(jump))
-    seen, real = [], evaluate.jump_test
-    monkeypatch.setattr(evaluate, "jump_test", lambda *a, **kw: seen.append(a[4]) or real(*a, **kw))
+    seen, real = [], evaluate.jump_test_env
+
+    def recording_env(*a, **kw):
+        env = real(*a, **kw)
+        seen.append({k: env.config[k] for k in trained})
+        return env
+
+    monkeypatch.setattr(evaluate, "jump_test_env", recording_env)
     args = ["jump-test", jump, "--seconds", "0.2", "--env-kwargs", '{"physics_hz": 3000, "friction": 0.8}']
     assert evaluate.main(args) == 0
-    assert seen == [{**trained, "physics_hz": 3000, "friction": 0.8}]
+    test_start = {**evaluate.standing_start(trained), "max_episode_seconds": 0.2}
+    assert seen == [{**trained, **test_start, "physics_hz": 3000, "friction": 0.8}]
     assert trained["physics_hz"] != 3000 and trained["friction"] != 0.8
     capsys.readouterr()
     for text, message in [('{"physics_hz": 3001}', "physics_hz (3001) must be a positive multiple of control_hz"),
