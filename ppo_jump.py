@@ -41,8 +41,8 @@ from evaluate import describe_jump_test, jump_test
 from ranger_env import (
     ENV_ARGS,
     NOT_ENV_KWARGS,
-    REWARD_ARGS,
     REWARD_TERMS,
+    SWITCH_ARGS,
     RangerJumpEnv,
     check_env_args,
     mirror_maps,
@@ -71,7 +71,8 @@ class Args:
     not given (see TRAIN_ENV_DEFAULTS)"""
     switch_env_kwargs: str = "auto"
     """JSON object of reward constants (k_h, h_stimulus, h_penalty, v_max, yaw_max, spot_radius, drift_max,
-    soft_gates, soft_yaw, k_a, p_fall) that change at --reward-switch-steps, in plain training too (so that a run
+    soft_gates, soft_yaw, k_a, p_fall) and the training episode's length (max_episode_seconds) that change at
+    --reward-switch-steps, in plain training too (so that a run
     without the curriculum is paid as one with it); "auto": the robot's own (two legs: {"v_max": 0.3,
     "yaw_max": 20, "spot_radius": 0.25, "drift_max": 0.03, "soft_gates": true}, see SWITCH_DEFAULTS; one leg: none)"""
     reward_switch_steps: int | None = None
@@ -439,9 +440,9 @@ def _json_object(text: str, flag: str, example: str) -> dict[str, Any]:
 
 def parse_switch_env_kwargs(text: str) -> dict[str, Any]:
     kwargs = _json_object(text, "--switch-env-kwargs", '{"v_max": 0.3}')
-    unknown = sorted(set(kwargs) - set(REWARD_ARGS))
+    unknown = sorted(set(kwargs) - set(SWITCH_ARGS))
     if unknown:
-        raise UsageError(f"--switch-env-kwargs: {unknown} cannot change mid-run; allowed: {list(REWARD_ARGS)}")
+        raise UsageError(f"--switch-env-kwargs: {unknown} cannot change mid-run; allowed: {list(SWITCH_ARGS)}")
     return kwargs
 
 

@@ -213,6 +213,9 @@ ROBOT_DEFAULTS = {1: {"h_stimulus": 0.05, "p_fall": 100.0}, 2: {"h_stimulus": -0
 # a curriculum switch (ppo_jump.py --switch-env-kwargs).
 REWARD_ARGS = ("k_h", "h_stimulus", "h_penalty", "v_max", "yaw_max", "spot_radius", "drift_max", "soft_gates",
                "soft_yaw", "k_a", "p_fall")
+# What a switch may change: the reward, and how long an episode lasts (a task that tightens to jumping in
+# place for as long as a jump test).
+SWITCH_ARGS = (*REWARD_ARGS, "max_episode_seconds")
 
 # The drift gate's average: an exponential average of the pelvis' horizontal velocity with this time
 # constant, about three hops, so that the velocity swings within a hop average out and a steady drift of
@@ -331,7 +334,8 @@ class RangerJumpEnv(gym.Env):
       h_penalty is then always paid). With `soft_yaw`, the facing gate likewise scales it, by
       yaw_max / |theta_d| beyond yaw_max: a turned robot is paid more the more it turns back.
       (The paper writes K_h twice, in eqs. (4) and (9); we apply it once.)
-    - `set_reward_args(**changes)` changes these constants (`REWARD_ARGS`) between two steps.
+    - `set_reward_args(**changes)` changes these constants (`REWARD_ARGS`), and the episode's time limit
+      (`max_episode_seconds`), between two steps.
     - `r_angular = -k_a (|w_x| + |w_y| + |w_z|)`, pelvis angular velocity.
     - `r_fall = -p_fall` when the robot falls (see Episode End).
 
@@ -664,10 +668,11 @@ class RangerJumpEnv(gym.Env):
         self.torque_limit = t
 
     def set_reward_args(self, **changes: Any) -> None:
-        """Change reward constants (names in REWARD_ARGS) from the next step on; None: the robot's default."""
-        unknown = sorted(set(changes) - set(REWARD_ARGS))
+        """Change reward constants (names in REWARD_ARGS) or the time limit from the next step on (an episode
+        under way ends at the new limit, or at its next step if it is past it); None: the robot's default."""
+        unknown = sorted(set(changes) - set(SWITCH_ARGS))
         if unknown:
-            raise ValueError(f"set_reward_args: {unknown} cannot change mid-run; allowed: {list(REWARD_ARGS)}")
+            raise ValueError(f"set_reward_args: {unknown} cannot change mid-run; allowed: {list(SWITCH_ARGS)}")
         for name, value in changes.items():
             test, allowed = _ARG_RULES[name]
             if not test(value):
@@ -675,7 +680,10 @@ class RangerJumpEnv(gym.Env):
         config = resolved_config({**self.config, **changes})
         for name in changes:
             self.config[name] = config[name]
-            setattr(self, name, config[name])
+            if name == "max_episode_seconds":
+                self.max_steps = int(round(config[name] / self.control_dt))
+            else:
+                setattr(self, name, config[name])
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)

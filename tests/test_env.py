@@ -415,6 +415,20 @@ def test_reward_constants_change_between_steps():
     env.close()
 
 
+def test_a_switch_may_lengthen_the_episode():
+    env = RangerJumpEnv(legs=1, max_episode_seconds=0.1)
+    env.reset(seed=0)
+    still = np.zeros(env.action_space.shape, dtype=np.float32)
+    assert [env.step(still)[3] for _ in range(5)][-1]  # truncated after 5 steps (0.1 s at 50 Hz)
+    env.reset(seed=0)
+    env.set_reward_args(max_episode_seconds=0.2)
+    ends = [env.step(still)[3] for _ in range(10)]
+    assert ends.index(True) == 9 and env.config["max_episode_seconds"] == 0.2
+    with pytest.raises(ValueError, match="max_episode_seconds must be"):
+        env.set_reward_args(max_episode_seconds=0.0)
+    env.close()
+
+
 def test_robot_defaults_differ_where_documented():
     """h_stimulus and p_fall default to each robot's value and are recorded resolved; a given value wins."""
     from ranger_env import ROBOT_DEFAULTS, resolved_config

@@ -143,6 +143,19 @@ def test_switch_env_kwargs_change_the_reward_at_the_switch_step(tmp_path, monkey
     assert config["switch_env_kwargs"] == {"v_max": 0.25} and config["env_config"]["v_max"] == 1.0
 
 
+class EpisodeLengthRecordingEnv(RecordingEnv):
+    watch = "max_steps"
+
+
+def test_the_switch_may_lengthen_the_training_episodes(tmp_path, monkeypatch):
+    monkeypatch.setattr(EpisodeLengthRecordingEnv, "log", [])
+    args = tiny_args(tmp_path, t_a=40.0, total_timesteps=2048, save_every=10**6, env_groups=2,
+                     switch_env_kwargs='{"max_episode_seconds": 30}', reward_switch_steps=1000)  # fmt: skip
+    ppo_jump.train(args, make_env=EpisodeLengthRecordingEnv)
+    trained = [v for v in EpisodeLengthRecordingEnv.log if len(v) == 512]
+    assert len(trained) == 4 and all(v == [500] * 250 + [1500] * 262 for v in trained)  # 10 s, then 30 s at 50 Hz
+
+
 def test_reward_switch_defaults_to_halfway_through_stage_2_and_moves_only_before_it_happens(tmp_path):
     assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args(curriculum_steps=3_000_000,
                                                                total_timesteps=10_000_000)) == 6_500_000
