@@ -586,27 +586,24 @@ class JumpTestArgs:
 def holding_inputs(checkpoint: Path, below: float):
     """The mean-action policy of a ppo_jump.py checkpoint with its near-constant inputs held (`hold_inputs_below`),
     and the indices of the held inputs."""
-    import torch
-
     import ppo_jump
 
     if checkpoint.suffix == ".json":
         raise UsageError("--hold-inputs-below needs a ppo_jump.py checkpoint (.pt), not an open-loop jump (.json)")
     try:
-        ppo_jump.load_policy(checkpoint)  # checked as every replay is
+        agent, _ = ppo_jump.load_agent(checkpoint)
     except ppo_jump.UsageError as e:
         raise UsageError(str(e)) from None
-    agent = ppo_jump.agent_from_checkpoint(ppo_jump.load_checkpoint(checkpoint))
-    held = torch.sqrt(agent.obs_rms.var) < below
-    mean = agent.obs_rms.mean
+    plain = ppo_jump.policy_of(agent)
+    mean = agent.obs_rms.mean.numpy()  # float64, as the normaliser
+    held = np.sqrt(agent.obs_rms.var.numpy()) < below
 
     def act(obs: np.ndarray) -> np.ndarray:
-        x = torch.as_tensor(obs, dtype=torch.float64).reshape(1, -1).clone()
-        x[0, held] = mean[held]  # normalised to exactly 0
-        with torch.no_grad():
-            return agent.mean_action(agent.normalize(x))[0].numpy()
+        x = np.array(obs, dtype=np.float64)
+        x[held] = mean[held]  # normalised to exactly 0
+        return plain(x)
 
-    return act, torch.nonzero(held).flatten().tolist()
+    return act, np.flatnonzero(held).tolist()
 
 
 def env_overrides(env_config: dict[str, Any], legs: int, torque_limit: float, text: str) -> dict[str, Any]:

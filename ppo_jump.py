@@ -1045,6 +1045,12 @@ def agent_from_checkpoint(ckpt: dict[str, Any]) -> Agent:
 
 def load_policy(path: str | Path):
     """(act, config) of a checkpoint: act(obs) gives the mean action, normalisation included."""
+    agent, cfg = load_agent(path)
+    return policy_of(agent), cfg
+
+
+def load_agent(path: str | Path) -> tuple[Agent, dict[str, Any]]:
+    """(agent, config) of a checkpoint, checked to fit together."""
     ckpt = load_checkpoint(path)
     try:
         agent = agent_from_checkpoint(ckpt)
@@ -1053,7 +1059,7 @@ def load_policy(path: str | Path):
     except (KeyError, RuntimeError, TypeError, AttributeError, IndexError) as e:
         raise UsageError(f"checkpoint {path} does not fit together (its weights and config disagree, or a key "
                          f"is missing: {type(e).__name__}: {str(e).splitlines()[0][:200]})") from None  # fmt: skip
-    return policy_of(agent), cfg
+    return agent, cfg
 
 
 def init_checkpoint(args: Args) -> dict[str, Any]:
