@@ -629,7 +629,8 @@ def run_jump_test_command(args: JumpTestArgs) -> int:
     overrides = env_overrides(env_config, cfg["legs"], cfg["t_a"], args.env_kwargs)
     if args.hold_inputs_below > 0:
         act, held = holding_inputs(args.checkpoint, args.hold_inputs_below)
-        parts = {name: sum(s.start <= i < s.stop for i in held) for name, s in obs_layout(cfg["legs"]).items()}
+        parts = {name: sum(s.start <= i < s.stop for i in held) for name, s in
+                 obs_layout(cfg["legs"], env_config.get("observe_spot", False)).items()}
         print(f"held {len(held)} inputs at their training mean (std below {args.hold_inputs_below:g}): "
               + ", ".join(f"{n} {k}" for n, k in parts.items() if k), file=sys.stderr)  # fmt: skip
     if not (math.isfinite(args.start_yaw) and 0 <= args.start_yaw <= 180) or (args.start_yaw and cfg["legs"] != 2):

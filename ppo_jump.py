@@ -46,6 +46,7 @@ from ranger_env import (
     RangerJumpEnv,
     check_env_args,
     mirror_maps,
+    obs_layout,
     resolved_config,
 )
 
@@ -914,7 +915,8 @@ class Agent(nn.Module):
         # normalised mirror observation.
         self.mirror = None
         if symmetric:
-            op, os_, ap, as_ = mirror_maps(2)
+            # an observation longer than eq. (2)'s ends with the offset from the start spot (observe_spot)
+            op, os_, ap, as_ = mirror_maps(2, observe_spot=obs_dim > obs_layout(2)["a"].stop)
             self.mirror = (torch.as_tensor(op), torch.as_tensor(os_, dtype=torch.float32), torch.as_tensor(ap),
                            torch.as_tensor(as_, dtype=torch.float32))  # fmt: skip
         # --exploration mirror: the noise is Gaussian along these orthonormal columns (None: along the action's

@@ -71,13 +71,16 @@ _URDF = _load_build_urdf()
 FOOT_BOX = {"size": (_URDF.FOOT.sx, _URDF.FOOT.sy, _URDF.FOOT.sz), "centre": (_URDF.ANKLE_X, 0.0, -_URDF.FOOT.sz / 2)}
 
 
-def obs_layout(legs: int) -> dict[str, slice]:
-    """Index ranges of each part of eq. (2) in the observation vector."""
+def obs_layout(legs: int, observe_spot: bool = False) -> dict[str, slice]:
+    """Index ranges of each part of eq. (2) in the observation vector (and, with `observe_spot`, of the
+    offset from the start spot after it)."""
     n_links = 1 + len(LEG_LINKS[legs])
     sizes = {
         "h": 1, "d": 3, "theta_d": 1, "G": n_links, "p": 3 * (n_links - 1), "p_dot": 3 * n_links,
         "Theta": 4 * n_links, "Theta_dot": 3 * n_links, "a": len(JOINTS[legs]),
     }  # fmt: skip
+    if observe_spot:
+        sizes["spot"] = 2
     out, start = {}, 0
     for name, size in sizes.items():
         out[name] = slice(start, start + size)
@@ -85,12 +88,13 @@ def obs_layout(legs: int) -> dict[str, slice]:
     return out
 
 
-def mirror_maps(legs: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def mirror_maps(legs: int = 2, observe_spot: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The two-legged robot's left-right mirror image (about the pelvis' x-z plane, y -> -y) as signed
     permutations: `obs[obs_perm] * obs_sign` is the observation of the mirrored state and
     `action[act_perm] * act_sign` the mirrored action. The legs swap; positions and velocities negate
     y; orientations (quaternions, x y z w) and angular velocities negate x and z (the rotation of a
-    mirrored body is mirrored); theta_d and the HAA joint (target and torque) negate. Each map is its own
+    mirrored body is mirrored); theta_d, the HAA joint (target and torque) and the sideways offset from
+    the start spot (`observe_spot`) negate. Each map is its own
     inverse. The robot and its start are mirror images of themselves, so stepping the mirrored state with
     the mirrored action gives the mirrored observation (to within the contact solver's order of work)."""
     if legs != 2:
@@ -103,7 +107,7 @@ def mirror_maps(legs: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
         perm.extend(idx)
         sign.extend(sgn)
 
-    lay = obs_layout(2)
+    lay = obs_layout(2, observe_spot)
     part([lay["h"].start], [1])
     part(range(lay["d"].start, lay["d"].stop), [1, -1, 1])
     part([lay["theta_d"].start], [-1])
@@ -116,6 +120,8 @@ def mirror_maps(legs: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
     joint = [*range(n_joint, 2 * n_joint), *range(n_joint)]
     joint_sign = [-1 if j % n_joint == 0 else 1 for j in joint]  # HAA
     part([lay["a"].start + j for j in joint], joint_sign)
+    if observe_spot:
+        part([lay["spot"].start, lay["spot"].start + 1], [1, -1])
     act_perm = [*joint, *(2 * n_joint + j for j in joint)]  # targets, then torque shares
     act_sign = [*joint_sign, *([1] * 2 * n_joint)]  # a share is a magnitude: it does not negate
     return np.array(perm), np.array(sign, float), np.array(act_perm), np.array(act_sign, float)
@@ -177,6 +183,7 @@ _ARG_RULES = {
     "heading_frame": (lambda v: isinstance(v, (bool, np.bool_)), "True or False"),
     "theta_d_clip": (lambda v: v is None or (_finite(v) and 0 < v <= 180),
                      "None (no clip) or a number in (0, 180] [deg]"),
+    "observe_spot": (lambda v: isinstance(v, (bool, np.bool_)), "True or False"),
     "render_size": (lambda v: isinstance(v, (tuple, list)) and len(v) == 2 and all(_int(x) and x > 0 for x in v),
                     "2 ints > 0 (width, height) [px]"),
 }  # fmt: skip
@@ -221,6 +228,10 @@ SWITCH_ARGS = (*REWARD_ARGS, "max_episode_seconds")
 # constant, about three hops, so that the velocity swings within a hop average out and a steady drift of
 # a few cm per hop does not.
 DRIFT_SECONDS = 2.0
+
+# observe_spot: the offset from the start spot is clipped to +-this [m] in each axis, so that a robot that
+# has wandered far sees itself as far as this, and the normaliser's statistics stay those of a jump in place.
+SPOT_OBS_CLIP = 1.0
 
 
 def resolved_config(args: dict[str, Any]) -> dict[str, Any]:
@@ -297,7 +308,7 @@ class RangerJumpEnv(gym.Env):
     a 4 kHz, 100-iteration solve (tests/test_env.py::test_defaults_are_converged).
 
     ## Observation Space
-    `Box(-inf, inf, (75,))` for one leg, `(136,)` for two legs: eq. (2),
+    `Box(-inf, inf, (75,))` for one leg, `(136,)` for two legs (77 and 138 with `observe_spot`): eq. (2),
     `o = [h, d, theta_d, G, p, p_dot, Theta, Theta_dot, a]`. L = number of bodies: the pelvis
     and then the leg links in the order hip, thigh, shank, foot (two legs: left leg first).
     L = 5 (one leg) or 9 (two legs); J = number of joints = 3 or 8.
@@ -318,6 +329,11 @@ class RangerJumpEnv(gym.Env):
     the same Theta and Theta_dot as one facing d, and only theta_d says which way it faces. With
     `theta_d_clip`, the observed theta_d is clipped to +-theta_d_clip (info["yaw"], which the facing
     gate reads, is not).
+    With `observe_spot` the observation has two more values at its end (`obs_layout(legs, True)["spot"]`,
+    76-77 or 137-138): the pelvis' horizontal offset from where the episode started, in the heading frame
+    (forward, left), each clipped to +-SPOT_OBS_CLIP m. The paper's robot does not observe it; without it
+    a policy sees only its velocities and cannot steer back to where it began (a real robot would
+    estimate it by odometry, as it estimates h).
 
     ## Rewards, eqs. (3)-(6), (9)
     `r = r_height + r_angular + r_fall`, each term also in `info` as `reward_<term>`:
@@ -325,7 +341,7 @@ class RangerJumpEnv(gym.Env):
       h < h_penalty, else 0; paid only while both horizontal pelvis velocities are within
       (-v_max, v_max), and (only if set; the paper has neither gate) while |theta_d| < yaw_max
       and while the pelvis is less than `spot_radius` from where the episode started (a jump in
-      place; the policy does not observe that position, only its velocities), and while its
+      place; the policy observes that position only with `observe_spot`), and while its
       average horizontal velocity over about the last DRIFT_SECONDS (an exponential average) is
       slower than `drift_max`: a steady drift, which the v_max gate lets through as long as each
       instant is slow enough. With `soft_gates`, the spot and drift gates do not withhold the
@@ -418,6 +434,8 @@ class RangerJumpEnv(gym.Env):
     |               |       | 63 of its 136 inputs, and a policy trained facing d meets inputs it never saw |
     | theta_d_clip | None | the observed theta_d is clipped to +-this [deg]: a robot turned further sees itself |
     |              |      | turned by this much, a state it has learned to turn back from. None: no clip |
+    | observe_spot | False | the observation ends with the pelvis' horizontal offset from its start spot (see |
+    |              |       | Observation Space), so that the policy can return to it; False: the paper's eq. (2) |
     | render_size | (480, 360) | width, height of "rgb_array" images [px] |
     """
 
@@ -463,6 +481,7 @@ class RangerJumpEnv(gym.Env):
         normalize_torque_obs: bool = True,
         heading_frame: bool = False,
         theta_d_clip: float | None = None,
+        observe_spot: bool = False,
         render_size: tuple[int, int] = (480, 360),
     ) -> None:
         args = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
@@ -498,6 +517,7 @@ class RangerJumpEnv(gym.Env):
         self.normalize_torque_obs = normalize_torque_obs
         self.heading_frame = bool(heading_frame)
         self.theta_d_clip = None if theta_d_clip is None else math.radians(theta_d_clip)
+        self.observe_spot = bool(observe_spot)
         self.substeps = physics_hz // control_hz
         self.control_dt = 1.0 / control_hz
         self.max_steps = int(round(max_episode_seconds * control_hz))
@@ -513,8 +533,8 @@ class RangerJumpEnv(gym.Env):
 
         n = len(self._joints)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2 * n,), np.float32)
-        self.layout = obs_layout(legs)
-        obs_dim = self.layout["a"].stop
+        self.layout = obs_layout(legs, self.observe_spot)
+        obs_dim = max(s.stop for s in self.layout.values())
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
         self._torques = [0.0] * n
         self._steps = 0
@@ -702,8 +722,8 @@ class RangerJumpEnv(gym.Env):
         pb.performCollisionDetection(**self._c)  # contacts of the new pose, not the last step's
         self._torques = [0.0] * len(self._joints)
         self._steps = 0
+        self._spot = None  # _observe takes the pelvis' position as the new spot
         obs, info = self._observe()
-        self._spot = tuple(info["pelvis_position"][:2])
         self._drift = [0.0, 0.0]
         if self.render_mode == "human":
             self.render()
@@ -820,12 +840,20 @@ class RangerJumpEnv(gym.Env):
         if self.heading_frame:  # Theta, Theta_dot about axes that turn with the pelvis' yaw (see the table)
             orn, ang = to_heading_frame(orn, ang, yaw)
         seen_yaw = yaw if self.theta_d_clip is None else min(max(yaw, -self.theta_d_clip), self.theta_d_clip)
+        if self._spot is None:  # the first observation of an episode: here it starts
+            self._spot = tuple(states[0][4][:2])
+        spot = ()
+        if self.observe_spot:  # the offset from the spot, in the heading frame (forward, left)
+            dx, dy = states[0][4][0] - self._spot[0], states[0][4][1] - self._spot[1]
+            cy, sy = math.cos(yaw), math.sin(yaw)
+            spot = np.clip((cy * dx + sy * dy, -sy * dx + cy * dy), -SPOT_OBS_CLIP, SPOT_OBS_CLIP)
         obs = np.concatenate([
             (h, 1.0, 0.0, 0.0, seen_yaw),  # h, d, theta_d
             contact,  # G
             rel.ravel(),  # p, then p_dot
             orn.ravel(), ang.ravel(),  # Theta, Theta_dot
             self._torque_obs(),  # a_t
+            spot,  # observe_spot: the offset from the start spot
         ]).astype(np.float32)  # fmt: skip
         if self.obs_noise > 0:
             obs += self.np_random.normal(0.0, self.obs_noise, obs.shape).astype(np.float32)

@@ -327,15 +327,17 @@ def test_soft_gates_scale_the_height_reward_instead_of_withholding_it():
     env.close()
 
 
-@pytest.mark.parametrize("heading_frame", [False, True])
-def test_the_mirror_maps_are_the_robots_mirror_image(heading_frame):
-    op, os_, ap, as_ = mirror_maps(2)
-    assert sorted(op) == list(range(136)) and sorted(ap) == list(range(16))
-    assert (op[op] == np.arange(136)).all() and (os_[op] == os_).all()  # its own inverse
+@pytest.mark.parametrize("heading_frame, observe_spot", [(False, False), (True, False), (True, True)])
+def test_the_mirror_maps_are_the_robots_mirror_image(heading_frame, observe_spot):
+    op, os_, ap, as_ = mirror_maps(2, observe_spot)
+    dim = 138 if observe_spot else 136
+    assert sorted(op) == list(range(dim)) and sorted(ap) == list(range(16))
+    assert (op[op] == np.arange(dim)).all() and (os_[op] == os_).all()  # its own inverse
     assert (ap[ap] == np.arange(16)).all() and (as_[ap] == as_).all()
     with pytest.raises(ValueError, match="legs=2"):
         mirror_maps(1)
-    e1, e2 = (RangerJumpEnv(legs=2, reset_noise=0.0, heading_frame=heading_frame) for _ in range(2))
+    e1, e2 = (RangerJumpEnv(legs=2, reset_noise=0.0, heading_frame=heading_frame, observe_spot=observe_spot)
+              for _ in range(2))  # fmt: skip
     for e in (e1, e2):
         o1, _ = e.reset(seed=0)
         assert np.array_equal(o1[op] * os_, o1)  # the standing start is its own mirror image
@@ -348,6 +350,8 @@ def test_the_mirror_maps_are_the_robots_mirror_image(heading_frame):
         traj2.append(e2.step(a[ap] * as_)[0])
     mirrored, other = np.array(traj1)[:, op] * os_, np.array(traj2)
     assert np.abs(mirrored - np.array(traj1)).max() > 0.1  # the motion is not symmetric itself
+    if observe_spot:  # the pelvis moves sideways too, and the offset mirrors with it
+        assert np.abs(np.array(traj1)[:, e1.layout["spot"]][:, 1]).max() > 1e-3
     # in the air, the robot, its motors and the physics are exact mirror images (on the ground the
     # contact solver, which works through the contacts in order, is not)
     np.testing.assert_allclose(other, mirrored, rtol=0, atol=1e-5)
@@ -667,3 +671,35 @@ def test_torque_observation_is_a_share_of_the_limit():
     obs, *_ = raw.step(raw.action_for((60.0, -100.0, 40.0), 1.0))
     assert np.allclose(obs[raw.layout["a"]], raw._torques, atol=1e-3)
     raw.close()
+
+
+@pytest.mark.parametrize("legs", [1, 2])
+def test_observe_spot_adds_the_offset_from_the_start_in_the_heading_frame(legs):
+    plain, env = RangerJumpEnv(legs=legs), RangerJumpEnv(legs=legs, observe_spot=True)
+    spot = env.layout["spot"]
+    assert env.observation_space.shape == (plain.observation_space.shape[0] + 2,) and spot.stop == spot.start + 2
+    o0, _ = plain.reset(seed=4)
+    o1, info = env.reset(seed=4)
+    np.testing.assert_array_equal(o1[: spot.start], o0)  # eq. (2) as before, then the offset
+    assert o1[spot].tolist() == [0.0, 0.0]  # the episode starts at its spot
+    a = np.random.default_rng(0).uniform(-1, 1, env.action_space.shape).astype(np.float32)
+    for _ in range(10):
+        obs, _, term, trunc, info = env.step(a)
+        if term or trunc:
+            break
+    (x, y, _), (sx, sy) = info["pelvis_position"], env._spot
+    yaw = info["yaw"]
+    forward = math.cos(yaw) * (x - sx) + math.sin(yaw) * (y - sy)
+    left = -math.sin(yaw) * (x - sx) + math.cos(yaw) * (y - sy)
+    np.testing.assert_allclose(obs[spot], [forward, left], atol=1e-6)
+    assert abs(forward) + abs(left) > 1e-3  # it moved
+    if legs == 2:  # moved 3 m ahead and 0.4 m to the side of its spot, turned left by 90 degrees
+        env.reset(seed=4)
+        pos, orn = pb.getBasePositionAndOrientation(env._robot, **env._c)
+        pb.resetBasePositionAndOrientation(env._robot, (pos[0] + 3.0, pos[1] + 0.4, pos[2] + 2.0),
+                                           pb.getQuaternionFromEuler((0, 0, math.pi / 2)), **env._c)  # fmt: skip
+        obs = env.step(np.zeros(env.action_space.shape, np.float32))[0]
+        # the heading frame's forward is world +y (0.4 m), its left is world -x (-3 m, clipped to -1 m)
+        np.testing.assert_allclose(obs[spot], [0.4, -1.0], atol=0.02)
+    plain.close()
+    env.close()

@@ -20,6 +20,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import evaluate  # noqa: E402
 import ppo_jump  # noqa: E402
 
 TINY = dict(num_envs=4, num_steps=128, num_minibatches=2, update_epochs=2, eval_seconds=0.3, tensorboard=False)
@@ -333,6 +334,24 @@ def test_a_symmetric_policy_acts_on_the_mirrored_state_with_the_mirrored_action(
     assert loaded.mirror is not None
     act = ppo_jump.load_policy(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])[0]
     np.testing.assert_allclose(act(mirrored[:1]), act(obs[:1])[ap] * as_, atol=1e-5)
+
+
+def test_a_run_that_observes_its_spot_trains_symmetric_and_replays_with_it(tmp_path):
+    run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, t_a=50.0, total_timesteps=512, save_every=512,
+                                       env_kwargs='{"observe_spot": true}'))  # fmt: skip
+    path = sorted((run_dir / "checkpoints").glob("*.pt"))[-1]
+    ckpt = ppo_jump.load_checkpoint(path)
+    assert ckpt["config"]["env_config"]["observe_spot"] is True
+    loaded = ppo_jump.agent_from_checkpoint(ckpt)
+    op, os_, ap, as_ = ppo_jump.mirror_maps(2, observe_spot=True)
+    assert loaded.obs_rms.mean.shape == (138,) and torch.equal(loaded.mirror[0], torch.as_tensor(op))
+    obs = np.random.default_rng(0).normal(0, 1, (1, 138))
+    act, cfg = ppo_jump.load_policy(path)
+    np.testing.assert_allclose(act(obs[:, op] * os_), act(obs)[ap] * as_, atol=1e-5)  # the offset mirrors too
+    env = evaluate.jump_test_env(2, 50.0, 1.0, cfg["env_config"])
+    assert env.observation_space.shape == (138,)  # a jump test observes the spot as the run did
+    env.close()
+    assert evaluate.jump_test(act, 2, 50.0, 1.0, cfg["env_config"], seed=0)["airtime"] >= 0.0
 
 
 def test_symmetric_policy_needs_two_legs():
