@@ -259,9 +259,19 @@ def conditions(env_config: dict[str, Any]) -> dict[str, dict[str, Any]]:
 FINER_SOLVES = ("2x physics rate", "5x solver iterations")
 
 
+def one_thread() -> None:
+    """Run the policy's forward passes on one thread: one observation at a time is fastest so, and the
+    default thread pool spins while it waits, which beside a training run cost 24x the CPU time for the
+    same test (the same numbers either way)."""
+    import torch
+
+    torch.set_num_threads(1)
+
+
 def _one_test(job: tuple) -> tuple[str, int, dict[str, float]]:
     import ppo_jump
 
+    one_thread()  # a spawned worker starts with torch's default
     checkpoint, name, overrides, seed, seconds = job
     act, cfg = ppo_jump.load_policy(checkpoint)
     result = jump_test(act, cfg["legs"], cfg["t_a"], seconds, ppo_jump.env_config_of(cfg), seed=seed,
@@ -869,6 +879,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     spec, run = COMMANDS[argv[0]]
     args = tyro.cli(spec, args=argv[1:], prog=f"evaluate.py {argv[0]}")
     import ppo_jump
+
+    one_thread()
 
     try:
         return run(args)

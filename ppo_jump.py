@@ -1692,6 +1692,7 @@ def jump_test_cli(args: Args) -> None:
 
     if not (math.isfinite(args.eval_seconds) and args.eval_seconds > 0):
         raise UsageError(f"--eval-seconds must be a finite number > 0, got {args.eval_seconds}")
+    evaluate.one_thread()
     if args.robustness:
         if args.gui or args.gif or args.test_seeds:
             raise UsageError("--robustness goes without --gui, --gif and --test-seeds (it tests reset seeds 0-4)")

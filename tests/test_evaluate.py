@@ -337,3 +337,27 @@ def test_trace_command_prints_csv_and_refuses_bad_input(capsys: pytest.CaptureFi
         assert evaluate.main(["trace", jump, *flags]) == 2
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1, err
+
+
+def test_one_thread_gives_the_same_jump_test():
+    import torch
+
+    before = torch.get_num_threads()
+    torch.manual_seed(0)
+    agent = ppo_jump.Agent(136, 16, 128, -0.5)
+    with torch.no_grad():
+        for p in agent.parameters():  # a policy that moves the robot, not the near-zero output of a new one
+            p.normal_(0.0, 0.2)
+    act = ppo_jump.policy_of(agent)
+    results = []
+    try:
+        for threads in (2, 1):
+            torch.set_num_threads(threads)
+            if threads == 1:
+                evaluate.one_thread()
+                assert torch.get_num_threads() == 1
+            results.append(evaluate.jump_test(act, 2, 50.0, 2.0, {}, seed=0))
+    finally:
+        torch.set_num_threads(before)
+    assert results[0] == results[1]
+    assert results[0]["horizontal_drift_m"] > 0.0  # it moved
