@@ -330,7 +330,7 @@ class RangerJumpEnv(gym.Env):
     `theta_d_clip`, the observed theta_d is clipped to +-theta_d_clip (info["yaw"], which the facing
     gate reads, is not).
     With `observe_spot` the observation has two more values at its end (`obs_layout(legs, True)["spot"]`,
-    76-77 or 137-138): the pelvis' horizontal offset from where the episode started, in the heading frame
+    75-76 or 136-137): the pelvis' horizontal offset from where the episode started, in the heading frame
     (forward, left), each clipped to +-SPOT_OBS_CLIP m. The paper's robot does not observe it; without it
     a policy sees only its velocities and cannot steer back to where it began (a real robot would
     estimate it by odometry, as it estimates h).
