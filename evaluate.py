@@ -626,6 +626,10 @@ def env_overrides(env_config: dict[str, Any], legs: int, torque_limit: float, te
         ppo_jump.full_env_config(legs, torque_limit, {**env_config, **overrides})  # checked as a new run's
     except ppo_jump.UsageError as e:
         raise UsageError(str(e)) from None
+    trained = bool(env_config.get("observe_spot", False))
+    if bool(overrides.get("observe_spot", trained)) != trained:
+        raise UsageError(f"observe_spot must stay {trained} in a test of this checkpoint: it changes the policy's "
+                         "inputs, and the policy was trained " + ("with" if trained else "without") + " them")
     return overrides
 
 

@@ -917,6 +917,8 @@ class Agent(nn.Module):
         if symmetric:
             # an observation longer than eq. (2)'s ends with the offset from the start spot (observe_spot)
             op, os_, ap, as_ = mirror_maps(2, observe_spot=obs_dim > obs_layout(2)["a"].stop)
+            if len(op) != obs_dim or len(ap) != act_dim:
+                raise ValueError(f"no mirror image of a {obs_dim}-input, {act_dim}-action two-legged policy")
             self.mirror = (torch.as_tensor(op), torch.as_tensor(os_, dtype=torch.float32), torch.as_tensor(ap),
                            torch.as_tensor(as_, dtype=torch.float32))  # fmt: skip
         # --exploration mirror: the noise is Gaussian along these orthonormal columns (None: along the action's

@@ -80,7 +80,7 @@ def obs_layout(legs: int, observe_spot: bool = False) -> dict[str, slice]:
         "Theta": 4 * n_links, "Theta_dot": 3 * n_links, "a": len(JOINTS[legs]),
     }  # fmt: skip
     if observe_spot:
-        sizes["spot"] = 2
+        sizes["spot"] = 2 if legs == 2 else 1  # the planar robot cannot move sideways
     out, start = {}, 0
     for name, size in sizes.items():
         out[name] = slice(start, start + size)
@@ -308,7 +308,7 @@ class RangerJumpEnv(gym.Env):
     a 4 kHz, 100-iteration solve (tests/test_env.py::test_defaults_are_converged).
 
     ## Observation Space
-    `Box(-inf, inf, (75,))` for one leg, `(136,)` for two legs (77 and 138 with `observe_spot`): eq. (2),
+    `Box(-inf, inf, (75,))` for one leg, `(136,)` for two legs (76 and 138 with `observe_spot`): eq. (2),
     `o = [h, d, theta_d, G, p, p_dot, Theta, Theta_dot, a]`. L = number of bodies: the pelvis
     and then the leg links in the order hip, thigh, shank, foot (two legs: left leg first).
     L = 5 (one leg) or 9 (two legs); J = number of joints = 3 or 8.
@@ -329,11 +329,11 @@ class RangerJumpEnv(gym.Env):
     the same Theta and Theta_dot as one facing d, and only theta_d says which way it faces. With
     `theta_d_clip`, the observed theta_d is clipped to +-theta_d_clip (info["yaw"], which the facing
     gate reads, is not).
-    With `observe_spot` the observation has two more values at its end (`obs_layout(legs, True)["spot"]`,
-    75-76 or 136-137): the pelvis' horizontal offset from where the episode started, in the heading frame
-    (forward, left), each clipped to +-SPOT_OBS_CLIP m. The paper's robot does not observe it; without it
-    a policy sees only its velocities and cannot steer back to where it began (a real robot would
-    estimate it by odometry, as it estimates h).
+    With `observe_spot` the observation has more values at its end (`obs_layout(legs, True)["spot"]`):
+    the pelvis' horizontal offset from where the episode started, in the heading frame, each clipped to
+    +-SPOT_OBS_CLIP m: forward and left for two legs (136-137), forward only for the planar robot (75).
+    The paper's robot does not observe it; without it a policy sees only its velocities and cannot
+    steer back to where it began (a real robot would estimate it by odometry, as it estimates h).
 
     ## Rewards, eqs. (3)-(6), (9)
     `r = r_height + r_angular + r_fall`, each term also in `info` as `reward_<term>`:
@@ -847,6 +847,7 @@ class RangerJumpEnv(gym.Env):
             dx, dy = states[0][4][0] - self._spot[0], states[0][4][1] - self._spot[1]
             cy, sy = math.cos(yaw), math.sin(yaw)
             spot = np.clip((cy * dx + sy * dy, -sy * dx + cy * dy), -SPOT_OBS_CLIP, SPOT_OBS_CLIP)
+            spot = spot if self.legs == 2 else spot[:1]  # the planar robot: forward only
         obs = np.concatenate([
             (h, 1.0, 0.0, 0.0, seen_yaw),  # h, d, theta_d
             contact,  # G

@@ -677,11 +677,13 @@ def test_torque_observation_is_a_share_of_the_limit():
 def test_observe_spot_adds_the_offset_from_the_start_in_the_heading_frame(legs):
     plain, env = RangerJumpEnv(legs=legs), RangerJumpEnv(legs=legs, observe_spot=True)
     spot = env.layout["spot"]
-    assert env.observation_space.shape == (plain.observation_space.shape[0] + 2,) and spot.stop == spot.start + 2
+    width = 2 if legs == 2 else 1  # the planar robot: forward only
+    assert env.observation_space.shape == (plain.observation_space.shape[0] + width,)
+    assert spot.stop == spot.start + width == env.observation_space.shape[0]
     o0, _ = plain.reset(seed=4)
     o1, info = env.reset(seed=4)
     np.testing.assert_array_equal(o1[: spot.start], o0)  # eq. (2) as before, then the offset
-    assert o1[spot].tolist() == [0.0, 0.0]  # the episode starts at its spot
+    assert o1[spot].tolist() == [0.0] * width  # the episode starts at its spot
     a = np.random.default_rng(0).uniform(-1, 1, env.action_space.shape).astype(np.float32)
     for _ in range(10):
         obs, _, term, trunc, info = env.step(a)
@@ -691,8 +693,8 @@ def test_observe_spot_adds_the_offset_from_the_start_in_the_heading_frame(legs):
     yaw = info["yaw"]
     forward = math.cos(yaw) * (x - sx) + math.sin(yaw) * (y - sy)
     left = -math.sin(yaw) * (x - sx) + math.cos(yaw) * (y - sy)
-    np.testing.assert_allclose(obs[spot], [forward, left], atol=1e-6)
-    assert abs(forward) + abs(left) > 1e-3  # it moved
+    np.testing.assert_allclose(obs[spot], [forward, left][:width], atol=1e-6)
+    assert abs(forward) > 1e-3  # it moved
     if legs == 2:  # moved 3 m ahead and 0.4 m to the side of its spot, turned left by 90 degrees
         env.reset(seed=4)
         pos, orn = pb.getBasePositionAndOrientation(env._robot, **env._c)

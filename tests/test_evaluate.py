@@ -243,7 +243,8 @@ def test_jump_test_env_kwargs_replace_the_trained_settings(monkeypatch: pytest.M
     capsys.readouterr()
     for text, message in [('{"physics_hz": 3001}', "physics_hz (3001) must be a positive multiple of control_hz"),
                           ('{"friction": -1}', "friction must be"), ('{"legs": 2}', "unknown argument(s) ['legs']"),
-                          ("[3000]", "must be a JSON object")]:
+                          ("[3000]", "must be a JSON object"),
+                          ('{"observe_spot": true}', "observe_spot must stay False in a test of this checkpoint")]:
         assert evaluate.main(["jump-test", jump, "--env-kwargs", text]) == 2
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1, err
@@ -352,10 +353,10 @@ def test_one_thread_gives_the_same_jump_test():
     results = []
     try:
         for threads in (2, 1):
-            torch.set_num_threads(threads)
+            torch.set_num_threads(2)
             if threads == 1:
                 evaluate.one_thread()
-                assert torch.get_num_threads() == 1
+            assert torch.get_num_threads() == threads
             results.append(evaluate.jump_test(act, 2, 50.0, 2.0, {}, seed=0))
     finally:
         torch.set_num_threads(before)
