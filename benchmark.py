@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import math
 import multiprocessing as mp
 import os
+import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -255,8 +257,23 @@ def convergence_row(legs: int, limit: float, jump: str, extra: dict) -> str:
     return " | ".join(cells)
 
 
+def check(args: Args) -> str | None:
+    """What is wrong with the flags (None: nothing)."""
+    if not (math.isfinite(args.seconds) and args.seconds > 0):
+        return f"--seconds must be a finite number > 0, got {args.seconds}"
+    if args.rounds < 1:
+        return f"--rounds must be >= 1, got {args.rounds}"
+    if args.iterations < 2:
+        return f"--iterations must be >= 2 (the first, with the start-up, is not counted), got {args.iterations}"
+    return None
+
+
 def main() -> None:
     args = tyro.cli(Args, description=__doc__)
+    problem = check(args)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        sys.exit(2)
     torch.set_num_threads(1)
     print(f"machine: {os.cpu_count()} cpus; torch threads 1; pybullet DIRECT; defaults of RangerJumpEnv")
     if args.only in ("all", "env"):

@@ -298,8 +298,8 @@ def load_bound(path: str | Path) -> dict[str, Any]:
     try:
         data = json.loads(path.read_text())
         _ = data["legs"], data["torque_limit"], data["env_config"], saved_jump(data)
-    except (json.JSONDecodeError, KeyError, TypeError) as e:
-        raise UsageError(f"{path} is not a bound.py trajectory ({type(e).__name__}: {e})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as e:
+        raise UsageError(f"{path} is not a bound.py trajectory (.json) ({type(e).__name__})") from None
     return data
 
 
@@ -328,7 +328,7 @@ class OptimiseArgs:
     max_evals: int = 1200
     """evaluations (simulated jumps) per restart"""
     popsize: int | None = None
-    """CMA-ES population; default: CMA-ES's own for 17 parameters (12)"""
+    """CMA-ES population; default: CMA-ES's own, 4 + 3 ln(n) for n parameters (12 for the crouch jump's 17)"""
     jobs: int = 1
     """restarts run in parallel processes"""
     env_kwargs: str = "{}"
@@ -392,6 +392,8 @@ def run_optimise(args: OptimiseArgs) -> int:
     if not (math.isfinite(args.sequence_seconds) and SEQUENCE_SPACING <= args.sequence_seconds <= WINDOW_SECONDS):
         raise UsageError(f"--sequence-seconds must be in [{SEQUENCE_SPACING:.2f}, {WINDOW_SECONDS}] s (the window), "
                          f"got {args.sequence_seconds}")  # fmt: skip
+    if args.popsize is not None and args.popsize < 2:
+        raise UsageError(f"--popsize must be >= 2 (or left out: CMA-ES's own), got {args.popsize}")
     for ckpt in args.start_from:
         if not Path(ckpt).is_file():
             raise UsageError(f"--start-from: checkpoint {ckpt} does not exist")
@@ -471,6 +473,8 @@ def replay(data: dict[str, Any], seeds: range = range(5)) -> dict[str, Any]:
 
 def run_replay(args: ReplayArgs) -> int:
     data = load_bound(args.path)
+    if args.gif:
+        Path(args.gif).parent.mkdir(parents=True, exist_ok=True)
     r = replay(data)
     for s, res in r["seeds"].items():
         print(f"reset seed {s}: apex {res['apex']:.3f} m, {'landed' if res['landed'] else 'did NOT land'}")
@@ -537,6 +541,8 @@ def summary_lines(folder: Path) -> list[str]:
 
 
 def run_summary(args: SummaryArgs) -> int:
+    if not Path(args.folder).is_dir() or not any(Path(args.folder).glob("bound_*leg_*.json")):
+        raise UsageError(f"{args.folder} holds no bound_*leg_*.json written by bound.py optimise")
     print("\n".join(summary_lines(args.folder)))
     return 0
 

@@ -567,6 +567,12 @@ def _check_seconds(seconds: float) -> None:
         raise UsageError(f"--seconds must be a finite number > 0, got {seconds}")
 
 
+def _check_test_length(seconds: float, env_config: dict[str, Any]) -> None:
+    control_dt = 1.0 / env_config.get("control_hz", 50)
+    if seconds < control_dt:
+        raise UsageError(f"--seconds must be at least one control step ({control_dt:g} s), got {seconds:g}")
+
+
 @dataclass
 class JumpTestArgs:
     """The paper's jump test of a checkpoint at the run's T_A, in the run's env, from the run's seed."""
@@ -637,10 +643,15 @@ def run_jump_test_command(args: JumpTestArgs) -> int:
     _check_seconds(args.seconds)
     if args.seeds < 0 or (args.seeds and (args.gui or args.gif)):
         raise UsageError(f"--seeds must be >= 0 and goes without --gui and --gif, got {args.seeds}")
+    if args.gui and args.gif:
+        raise UsageError("--gui and --gif go one at a time: the GUI renders to the screen, the GIF offscreen")
     if not (math.isfinite(args.hold_inputs_below) and args.hold_inputs_below >= 0):
         raise UsageError(f"--hold-inputs-below must be a finite standard deviation >= 0, got {args.hold_inputs_below}")
     act, cfg, env_config = _policy(args.checkpoint)
     overrides = env_overrides(env_config, cfg["legs"], cfg["t_a"], args.env_kwargs)
+    _check_test_length(args.seconds, {**env_config, **overrides})
+    if args.gif:
+        Path(args.gif).parent.mkdir(parents=True, exist_ok=True)  # before the test, not after it
     if args.hold_inputs_below > 0:
         act, held = holding_inputs(args.checkpoint, args.hold_inputs_below)
         parts = {name: sum(s.start <= i < s.stop for i in held) for name, s in
@@ -743,6 +754,10 @@ def run_filmstrip_command(args: FilmstripArgs, make_env=RangerJumpEnv) -> int:
     views = args.views
     if views is not None and (not views or any(v not in VIEWS for v in views)):
         raise UsageError(f"--views must be some of {', '.join(VIEWS)}, got {' '.join(views) or 'none'}")
+    if args.torque_limit is not None and not (math.isfinite(args.torque_limit) and args.torque_limit > 0):
+        raise UsageError(f"--torque-limit must be > 0 N·m (or left out: the run's T_A), got {args.torque_limit}")
+    if args.seed is not None and args.seed < 0:
+        raise UsageError(f"--seed must be >= 0 (or left out: the run's seed), got {args.seed}")
     act, config, env_config = _policy(args.checkpoint)
     if views is None:
         views = ("side", "front") if int(config["legs"]) == 2 else ("side",)
@@ -790,6 +805,8 @@ def run_switch_command(args: SwitchArgs) -> int:
     from ranger_env import obs_layout
 
     _check_seconds(args.seconds)
+    if args.seeds < 1 or not (math.isfinite(args.to) and args.to > 0):
+        raise UsageError(f"--seeds must be >= 1 and --to a torque limit > 0 N·m, got {args.seeds} and {args.to}")
     act, cfg, env_config = _policy(args.checkpoint)
     trained_at = cfg["t_e"] if cfg.get("t_e") else cfg["t_a"]
     if not env_config.get("normalize_torque_obs", False):
@@ -815,8 +832,9 @@ def run_switch_command(args: SwitchArgs) -> int:
 
 @dataclass
 class TraceArgs:
-    """Where the pelvis goes during a jump test: CSV rows (seed, t, x, y, yaw, roll, pitch, h) every
-    `--every` seconds, from reset seeds 0 .. N-1, in the run's env; x, y from the start, angles signed."""
+    """Where the pelvis goes during a jump test: CSV rows (seed, t, x, y, yaw_deg, roll_deg, pitch_deg,
+    jump_height, fell) every `--every` seconds, from reset seeds 0 .. N-1, in the run's env; x, y from the
+    start, angles signed."""
 
     checkpoint: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="CHECKPOINT")]
     """checkpoint file written by ppo_jump.py, or an open-loop jump written by bound.py (.json)"""

@@ -738,6 +738,8 @@ def plot_folder(args: PlotArgs) -> int:
         raise InputError(f"{root} does not exist")
     if not root.is_dir():
         raise InputError(f"{root} is not a folder")
+    if args.smooth < 1:
+        raise InputError(f"--smooth must be >= 1 PPO iteration (1: no smoothing), got {args.smooth}")
     out_dir = args.out if args.out is not None else root / "figures"
     runs = load_runs(root, skip=out_dir, exclude=args.exclude)
     if not runs:

@@ -5,7 +5,7 @@ rollout, GAE, clipped-surrogate epochs, logs, checkpoints and the paper's 30-sec
 
     python ppo_jump.py --legs 1 --t-e 100 --t-a 50     # 10M steps at 100 N·m, then 20M at 50 N·m
     python ppo_jump.py --legs 1 --t-a 100              # plain training at 100 N·m
-    python ppo_jump.py --jump-test results/RUN/checkpoints/ckpt_000000.pt --gui
+    python ppo_jump.py --jump-test runs/RUN/checkpoints/ckpt_030000000.pt --gui
 
 The paper is "Recovery from Injury: Learning Bipedal Jumping Skills with a Motor Output Torque
 Limit Curriculum"; eq. (n) below refers to it.
@@ -27,6 +27,11 @@ import subprocess
 import sys
 import tempfile
 import time
+
+try:
+    import fcntl  # Linux and macOS: the run folder's lock
+except ImportError:  # Windows: no lock
+    fcntl = None
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -60,8 +65,10 @@ class Args:
     """T_A, the actual motor torque limit [N·m]: stage 2, plain training and every jump test"""
     t_e: float | None = None
     """T_E, the enlarged torque limit of curriculum stage 1 [N·m]; unset or equal to --t-a: plain training"""
-    curriculum_steps: int = 10_000_000
-    """steps of stage 1 (at T_E) before every env switches to T_A (ignored in plain training)"""
+    curriculum_steps: int | None = None
+    """steps of stage 1 (at T_E) before every env switches to T_A; default: a third of --total-timesteps
+    (the paper's 10M of 30M). Plain training has no stage 1, but its reward switch is placed from it as in
+    the curriculum run of the same length (see --reward-switch-steps)"""
     total_timesteps: int = 30_000_000
     """total environment steps, both stages together"""
     seed: int = 1
@@ -204,6 +211,24 @@ class UsageError(Exception):
 RUNS_DIR = Path(tempfile.gettempdir()) / "ppo_jump_runs"  # one file per live run: how many share the machine
 
 
+def lock_run_folder(run_dir: Path):
+    """Make the run folder and lock it for this process (released when it ends, however it ends): a second
+    trainer started on the same folder, by hand or by a sweep, gets a one-line error instead of writing into
+    the same logs and checkpoints. Returns the open lock file (keep it)."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    handle = open(run_dir / ".lock", "w")  # noqa: SIM115 (held open for the whole run)
+    if fcntl is not None:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            handle.close()
+            raise UsageError(f"{run_dir} is being trained by another process right now: let it finish (or stop "
+                             "it), or give this run another --run-name") from None  # fmt: skip
+        except OSError:  # a file system without locks (some network mounts): train unlocked
+            pass
+    return handle
+
+
 def other_live_runs() -> int:
     """How many other ppo_jump.py trainings are running on this machine (from their registry files)."""
     count = 0
@@ -313,10 +338,15 @@ def resolved_switch_env_kwargs(legs: int, text: str) -> str:
     return json.dumps(SWITCH_DEFAULTS.get(legs, {})) if text == "auto" else text
 
 
+def resolved_curriculum_steps(args: Args) -> int:
+    return max(1, args.total_timesteps // 3) if args.curriculum_steps is None else args.curriculum_steps
+
+
 def resolved_reward_switch_steps(args: Args) -> int:
     if args.reward_switch_steps is not None:
         return args.reward_switch_steps
-    return args.curriculum_steps + max(0, args.total_timesteps - args.curriculum_steps) // 2
+    curriculum_steps = resolved_curriculum_steps(args)
+    return curriculum_steps + max(0, args.total_timesteps - curriculum_steps) // 2
 
 
 EXPLORATIONS = ("auto", "independent", "mirror")
@@ -371,20 +401,37 @@ def check_args(args: Args) -> dict[str, Any]:
         raise UsageError(f"--t-e must be >= --t-a ({args.t_a} N·m): the curriculum starts stronger, got {args.t_e}")
     if args.total_timesteps <= 0:
         raise UsageError(f"--total-timesteps must be > 0, got {args.total_timesteps}")
-    if args.curriculum_steps <= 0:
-        raise UsageError(f"--curriculum-steps must be > 0, got {args.curriculum_steps}")
+    curriculum_steps = resolved_curriculum_steps(args)
+    if curriculum_steps <= 0:
+        raise UsageError(f"--curriculum-steps must be > 0, got {curriculum_steps}")
     if args.reward_switch_steps is not None and args.reward_switch_steps < 0:
         raise UsageError(f"--reward-switch-steps must be >= 0, got {args.reward_switch_steps}")
-    if args.curriculum and not 0 < args.curriculum_steps < args.total_timesteps:
+    if args.curriculum and not 0 < curriculum_steps < args.total_timesteps:
         raise UsageError(
             f"--curriculum-steps must lie between 0 and --total-timesteps ({args.total_timesteps}), "
-            f"got {args.curriculum_steps}"
+            f"got {curriculum_steps}"
         )
     for name in ("num_envs", "num_steps", "num_minibatches", "update_epochs", "save_every"):
         if getattr(args, name) <= 0:
             raise UsageError(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
     if args.anneal_lr_to is not None and not (math.isfinite(args.anneal_lr_to) and 0.0 <= args.anneal_lr_to <= 1.0):
         raise UsageError(f"--anneal-lr-to must be a fraction between 0 and 1, got {args.anneal_lr_to}")
+    for name, ok, allowed in (
+        ("learning_rate", args.learning_rate > 0, "> 0"),
+        ("gamma", 0 < args.gamma <= 1, "in (0, 1]"),
+        ("gae_lambda", 0 <= args.gae_lambda <= 1, "in [0, 1]"),
+        ("clip_coef", args.clip_coef > 0, "> 0"),
+        ("ent_coef", args.ent_coef >= 0, ">= 0"),
+        ("vf_coef", args.vf_coef > 0, "> 0"),
+        ("max_grad_norm", args.max_grad_norm > 0, "> 0"),
+        ("init_log_std", True, "a finite number"),
+    ):
+        if not (math.isfinite(getattr(args, name)) and ok):
+            raise UsageError(f"--{name.replace('_', '-')} must be {allowed}, got {getattr(args, name)}")
+    if args.target_kl is not None and not (math.isfinite(args.target_kl) and args.target_kl > 0):
+        raise UsageError(f"--target-kl must be > 0 (or left out: no early stop), got {args.target_kl}")
+    if args.hidden <= 0:
+        raise UsageError(f"--hidden must be > 0 units, got {args.hidden}")
     if args.cpus < 0:
         raise UsageError(f"--cpus must be >= 0 (0: detect), got {args.cpus}")
     if args.update_threads <= 0:
@@ -419,6 +466,7 @@ def check_args(args: Args) -> dict[str, Any]:
             f"({args.num_envs * args.num_steps})"
         )
     env_kwargs = parse_env_kwargs(args.env_kwargs)
+    full_env_config(args.legs, args.t_a, env_kwargs)  # a bad value is --env-kwargs' fault, not the switch's
     if args.switch_env_kwargs != "auto":
         switch = parse_switch_env_kwargs(args.switch_env_kwargs)
         try:
@@ -1027,7 +1075,8 @@ def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
 def load_checkpoint(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
-        raise UsageError(f"checkpoint {path} does not exist")
+        raise UsageError(f"checkpoint {path} " + ("is a folder: give a checkpoint file in it, e.g. its last "
+                                                  "checkpoints/ckpt_*.pt" if path.is_dir() else "does not exist"))
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # a truncated or foreign file: say so in one line
@@ -1289,6 +1338,14 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
     check_args(args)
     args.run_name = args.run_name or args.default_run_name()
     run_dir = Path(args.results_dir) / args.run_name
+    lock = lock_run_folder(run_dir)
+    try:
+        return _train_locked(args, run_dir, make_env, timers)
+    finally:
+        lock.close()
+
+
+def _train_locked(args: Args, run_dir: Path, make_env, timers: dict[str, float] | None) -> Path:
     ckpt_dir = run_dir / "checkpoints"
     found = sorted(ckpt_dir.glob("ckpt_*.pt"))
     start_ckpt = None
@@ -1297,22 +1354,30 @@ def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = 
         resume_settings(args, start_ckpt["config"], start_ckpt["global_step"])
     elif found:
         raise UsageError(f"{run_dir} already holds a run: pass --resume to continue it or --run-name for a new one")
-    elif run_dir.exists() and any(run_dir.iterdir()):  # killed before its first checkpoint: nothing to keep
+    elif any(p.name != ".lock" for p in run_dir.iterdir()):  # killed before its first checkpoint: nothing to keep
         print(f"{run_dir} has no checkpoint yet (a run stopped before its first one): starting it afresh", flush=True)
         for name in ("train.csv", "eval.csv", "config.json"):
             (run_dir / name).unlink(missing_ok=True)
         for events in run_dir.glob("events.out.tfevents.*"):
             events.unlink()
+    elif args.resume:
+        print(f"--resume: {run_dir} holds no checkpoint yet, so there is nothing to continue: starting a new run",
+              flush=True)  # fmt: skip
     args.init_action = resolved_init_action(args.legs, args.init_action)
     args.exploration = resolved_exploration(args.legs, args.exploration)
     args.symmetric_policy = resolved_symmetric_policy(args.legs, args.symmetric_policy)
     args.switch_env_kwargs = resolved_switch_env_kwargs(args.legs, args.switch_env_kwargs)
     args.reward_switch_steps = resolved_reward_switch_steps(args)
+    args.curriculum_steps = resolved_curriculum_steps(args)
     args.anneal_lr_to = resolved_anneal_lr_to(args.legs, args.anneal_lr_to)
     if start_ckpt is None:  # a resumed run keeps the env kwargs it was made with
         args.env_kwargs = resolved_env_kwargs(args.legs, args.env_kwargs)
     env_kwargs = check_args(args)
     switch = parse_switch_env_kwargs(args.switch_env_kwargs)
+    if switch and args.reward_switch_steps >= args.total_timesteps:
+        print(f"note: the reward switch at step {args.reward_switch_steps:,} lies beyond this "
+              f"{args.total_timesteps:,}-step run, so {json.dumps(switch)} never holds (--reward-switch-steps "
+              "moves it)", flush=True)  # fmt: skip
     init_ckpt = init_checkpoint(args) if start_ckpt is None and args.init_from is not None else None
     env_config = full_env_config(args.legs, args.t_a, env_kwargs)
     if start_ckpt is not None and "env_config" in start_ckpt["config"]:

@@ -212,8 +212,8 @@ def check_env_args(args: dict[str, Any]) -> None:
 # Paid from -0.10 m, the cubic reward grows from that crouch to upright standing and on to the first
 # hops, and it learns to jump.
 # p_fall: at 100 the 3-D robot's every training episode ended in a fall after one to five jumps, in 10M
-# steps; at 300 (with mirror-image exploration noise, ppo_jump.py) falls became rarer month by month of
-# training and its jump tests at 50 N·m began to land.
+# steps; at 300 (with mirror-image exploration noise, ppo_jump.py) falls became rarer million steps by
+# million steps and its jump tests at 50 N·m began to land.
 ROBOT_DEFAULTS = {1: {"h_stimulus": 0.05, "p_fall": 100.0}, 2: {"h_stimulus": -0.10, "p_fall": 300.0}}
 
 # The reward constants, which may change between two steps (set_reward_args): a reward that tightens at

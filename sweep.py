@@ -18,7 +18,9 @@ submits one job array and returns; a job warned by Slurm before its time limit o
 (SIGUSR2, 90 s ahead) stops its trainer, which writes a checkpoint, and requeues itself; the
 requeued job resumes the run. A job that Slurm stops and requeues with SIGTERM (`scontrol requeue`,
 preemption in REQUEUE mode) resumes the same way. `status` prints the grid: steps done, last jump
-test, state.
+test, robustness report, state. `summary` aggregates the finished runs per experiment (mean +- std over
+seeds of the final and best jump-test height, falls, robustness, wall time) and gives a verdict on each
+of the paper's claims.
 """
 
 from __future__ import annotations
@@ -125,6 +127,9 @@ def grid(experiments: list[str], seeds: list[int], total_timesteps: int, out_dir
             raise UsageError(f"unknown experiment {e!r}; allowed: {', '.join([*GROUPS, *EXPERIMENTS])}")
     if not seeds or any(s < 0 for s in seeds):
         raise UsageError(f"--seeds must be one or more integers >= 0, got {seeds}")
+    if len(set(seeds)) < len(seeds):
+        twice = sorted({s for s in seeds if seeds.count(s) > 1})
+        raise UsageError(f"--seeds lists {', '.join(map(str, twice))} more than once: each seed is one run folder")
     if total_timesteps < 3:
         raise UsageError(f"--total-timesteps must be >= 3 (a third of it is the curriculum's first stage), "
                          f"got {total_timesteps}")  # fmt: skip
@@ -421,8 +426,32 @@ def check_launch(args: LaunchArgs) -> list[RunSpec]:
     clash = sorted({a.split("=")[0] for a in extra} & owned)
     if clash:
         raise UsageError(f"--ppo-args may not set {', '.join(clash)}: the sweep sets them (use its own flags)")
-    return grid(args.experiments, args.seeds, args.total_timesteps, args.out_dir, args.save_every, extra,
-                args.robustness_seeds, args.curriculum_steps)
+    specs = grid(args.experiments, args.seeds, args.total_timesteps, args.out_dir, args.save_every, extra,
+                 args.robustness_seeds, args.curriculum_steps)
+    for spec in specs:  # what ppo_jump.py would refuse, refused here, not in every job (on Slurm after its wait)
+        check_trainer_args(spec)
+    return specs
+
+
+def check_trainer_args(spec: RunSpec) -> None:
+    """Parse and check the run's ppo_jump.py command as ppo_jump.py would; a one-line UsageError if it refuses."""
+    import contextlib
+    import io
+
+    import ppo_jump
+
+    out = io.StringIO()
+    with contextlib.redirect_stderr(out), contextlib.redirect_stdout(out):
+        try:
+            args = tyro.cli(ppo_jump.Args, args=spec.command(1)[2:])
+        except SystemExit:
+            lines = [line.strip() for line in out.getvalue().splitlines() if line.strip()]
+            why = lines[2] if len(lines) > 2 else "see python ppo_jump.py --help"  # tyro: title, rule, message
+            raise UsageError(f"--ppo-args: ppo_jump.py refuses {spec.name}'s command: {why}") from None
+    try:
+        ppo_jump.check_args(args)
+    except ppo_jump.UsageError as e:
+        raise UsageError(f"--ppo-args: ppo_jump.py refuses {spec.name}'s command: {e}") from None
 
 
 def run_launch(args: LaunchArgs) -> int:

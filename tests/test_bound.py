@@ -61,7 +61,10 @@ def test_a_tiny_optimisation_improves_on_its_start_and_replays(tmp_path):
 def test_bad_input_is_one_line():
     for flags, text in ((["optimise", "--legs", "3"], "--legs"), (["optimise", "--max-evals", "0"], "--max-evals"),
                         (["replay", "nope.json"], "does not exist"), (["frobnicate"], "first argument"),
-                        (["optimise", "--sequence-seconds", "3"], "--sequence-seconds")):  # fmt: skip
+                        (["optimise", "--sequence-seconds", "3"], "--sequence-seconds"),
+                        (["optimise", "--popsize", "1"], "--popsize must be >= 2"),
+                        (["replay", str(ROOT / "README.md")], "is not a bound.py trajectory"),
+                        (["summary", "/nonexistent"], "holds no bound_*leg_*.json")):  # fmt: skip
         r = subprocess.run([sys.executable, str(ROOT / "bound.py"), *flags], capture_output=True, text=True, cwd=ROOT)
         assert r.returncode == 2 and text in r.stderr and "Traceback" not in r.stderr, r.stderr
 

@@ -221,6 +221,26 @@ def test_command_line_errors_are_one_line(capsys: pytest.CaptureFixture[str]) ->
     assert "does not exist" in capsys.readouterr().err
     assert evaluate.main(["robustness", "/nonexistent.pt", "--seconds", "nan"]) == 2
     assert "--seconds" in capsys.readouterr().err
+    jump = str(ROOT / "results" / "bounds" / "bound_1leg_100.json")
+    for argv, message in (
+        (["jump-test", jump, "--seconds", "0.001"], "--seconds must be at least one control step (0.02 s)"),
+        (["jump-test", jump, "--gui", "--gif", "x.gif"], "--gui and --gif go one at a time"),
+        (["jump-test", str(ROOT / "results")], "is a folder: give a checkpoint file in it"),
+        (["switch", jump, "--seeds", "0"], "--seeds must be >= 1 and --to a torque limit > 0"),
+        (["switch", jump, "--to", "-5"], "--seeds must be >= 1 and --to a torque limit > 0"),
+        (["filmstrip", jump, "--out", "x.png", "--torque-limit", "-5"], "--torque-limit must be > 0"),
+        (["filmstrip", jump, "--out", "x.png", "--seed", "-1"], "--seed must be >= 0"),
+    ):
+        assert evaluate.main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+
+
+def test_a_gif_into_a_folder_that_does_not_exist_yet(tmp_path: Path) -> None:
+    jump = str(ROOT / "results" / "bounds" / "bound_1leg_100.json")
+    gif = tmp_path / "new" / "folder" / "jump.gif"
+    assert evaluate.main(["jump-test", jump, "--seconds", "0.3", "--gif", str(gif)]) == 0
+    assert gif.stat().st_size > 1000
 
 
 def test_jump_test_env_kwargs_replace_the_trained_settings(monkeypatch: pytest.MonkeyPatch,

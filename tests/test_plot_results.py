@@ -622,3 +622,8 @@ def test_jump_test_text_shows_tilt_and_drift_when_logged() -> None:
     logged = {**base, "apex_tilt_deg": np.array([12.4]), "yaw_drift_deg": np.array([50.0]),
               "horizontal_drift_m": np.array([0.34])}  # fmt: skip
     assert pr.jump_test_text(logged, 0).endswith(", apex tilt 12°, yaw drift 50°, drift 0.3 m")
+
+
+def test_a_smoothing_window_below_one_iteration_is_refused(tmp_path: Path) -> None:
+    result = run_cli(str(tmp_path), "--smooth", "0")
+    assert result.returncode == 2 and "--smooth must be >= 1" in result.stderr and "Traceback" not in result.stderr

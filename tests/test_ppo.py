@@ -161,6 +161,9 @@ def test_reward_switch_defaults_to_halfway_through_stage_2_and_moves_only_before
     assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args(curriculum_steps=3_000_000,
                                                                total_timesteps=10_000_000)) == 6_500_000
     assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args()) == 20_000_000  # the paper's 10M + 20M
+    # --curriculum-steps defaults to a third of the run, plain runs placing their switch as the curriculum's
+    assert ppo_jump.resolved_curriculum_steps(ppo_jump.Args(total_timesteps=6_000_000)) == 2_000_000
+    assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args(legs=2, total_timesteps=9_000_000)) == 6_000_000
     args = dict(legs=2, t_e=100.0, curriculum_steps=512, total_timesteps=1024, save_every=512)
     run_dir = ppo_jump.train(tiny_args(tmp_path, **args))
     assert json.loads((run_dir / "config.json").read_text())["reward_switch_steps"] == 768
@@ -481,6 +484,14 @@ def test_existing_run_is_not_overwritten(tmp_path):
         (["--switch-env-kwargs", '{"friction": 0.5}'], "cannot change mid-run"),
         (["--switch-env-kwargs", '{"v_max": 0}'], "v_max must be a finite number > 0"),
         (["--switch-env-kwargs", "[1]"], "--switch-env-kwargs must be a JSON object"),
+        (["--env-kwargs", '{"physics_hz": -5}'], "--env-kwargs: physics_hz must be"),  # not blamed on the switch
+        (["--learning-rate", "-1"], "--learning-rate must be > 0"),
+        (["--gamma", "1.5"], "--gamma must be in (0, 1]"),
+        (["--gae-lambda", "nan"], "--gae-lambda must be in [0, 1]"),
+        (["--clip-coef", "0"], "--clip-coef must be > 0"),
+        (["--target-kl", "-1"], "--target-kl must be > 0"),
+        (["--hidden", "0"], "--hidden must be > 0"),
+        (["--t-e", "100", "--total-timesteps", "1"], "--curriculum-steps must lie between"),
     ],
 )  # fmt: skip
 def test_bad_input_is_one_line_and_exit_2(tmp_path, flags, message):
@@ -489,6 +500,19 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, flags, message):
     assert message in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not any(tmp_path.iterdir()), "bad input left files behind"
+
+
+def test_a_run_folder_in_training_is_refused_to_a_second_trainer(tmp_path, capsys):
+    lock = ppo_jump.lock_run_folder(tmp_path / "1leg_ta50_s1")
+    with pytest.raises(ppo_jump.UsageError, match="being trained by another process right now"):
+        ppo_jump.train(tiny_args(tmp_path, total_timesteps=512, save_every=512, run_name="1leg_ta50_s1"))
+    assert not (tmp_path / "1leg_ta50_s1" / "checkpoints").exists()
+    lock.close()  # the first trainer ends: the folder is free
+    ppo_jump.train(tiny_args(tmp_path, total_timesteps=512, save_every=512, run_name="1leg_ta50_s1", resume=True))
+    out = capsys.readouterr().out
+    assert "holds no checkpoint yet, so there is nothing to continue: starting a new run" in out
+    assert "starting it afresh" not in out  # the lock file alone is no stopped run
+    ppo_jump.train(tiny_args(tmp_path, total_timesteps=1024, save_every=512, run_name="1leg_ta50_s1", resume=True))
 
 
 def test_corrupt_checkpoint_is_reported(tmp_path):

@@ -211,3 +211,15 @@ def test_a_second_run_takes_its_share_of_the_cores(monkeypatch, tmp_path):
     assert slurm.cpus == 2  # 4 cores given by Slurm, shared with the one live run
     given = ppo_jump.Args(cpus=1, num_workers=0, update_threads=1)
     assert "CPU budget 1 (--cpus)" in ppo_jump.cpu_setup(given)
+
+
+def test_benchmark_refuses_flags_that_measure_nothing():
+    r = subprocess.run([sys.executable, str(ROOT / "benchmark.py"), "--only", "throughput", "--iterations", "1"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=60)  # fmt: skip
+    assert r.returncode == 2 and r.stderr.strip() == (
+        "error: --iterations must be >= 2 (the first, with the start-up, is not counted), got 1")
+    import benchmark
+
+    assert "--rounds must be >= 1" in benchmark.check(benchmark.Args(rounds=0))
+    assert "--seconds must be a finite number > 0" in benchmark.check(benchmark.Args(seconds=float("nan")))
+    assert benchmark.check(benchmark.Args()) is None

@@ -87,6 +87,9 @@ def test_claim_verdicts_need_every_seed_on_one_side():
         (["--ppo-args=--seed 3"], "--ppo-args may not set --seed"),
         (["--ppo-args=--num-envs '4"], "--ppo-args is not a valid"),
         (["--curriculum-steps", "6000000"], "--curriculum-steps must be >= 0 and below --total-timesteps"),
+        (["--seeds", "1", "2", "1"], "--seeds lists 1 more than once"),
+        (["--ppo-args=--bogus 1"], "ppo_jump.py refuses 1leg_ta50_s1's command: Unrecognized options: --bogus"),
+        (["--ppo-args=--gamma 2"], "ppo_jump.py refuses 1leg_ta50_s1's command: --gamma must be in (0, 1]"),
     ],
 )
 def test_bad_input_gives_one_line(tmp_path, args, message):
