@@ -75,8 +75,8 @@ class Args:
     """seed of torch, numpy and the environments"""
     env_kwargs: str = "{}"
     """JSON object of extra RangerJumpEnv keyword arguments (reward constants, gains, rates), e.g. '{"k_h": 50}';
-    a new two-legged run adds {"randomize_dynamics": 0.15, "heading_frame": true, "theta_d_clip": 25} where
-    not given (see TRAIN_ENV_DEFAULTS)"""
+    a new two-legged run adds {"randomize_dynamics": 0.15, "heading_frame": true, "theta_d_clip": 25,
+    "observe_spot": true} where not given (see TRAIN_ENV_DEFAULTS)"""
     switch_env_kwargs: str = "auto"
     """JSON object of reward constants (k_h, h_stimulus, h_penalty, v_max, yaw_max, spot_radius, drift_max,
     soft_gates, soft_yaw, k_a, p_fall) and the training episode's length (max_episode_seconds) that change at
@@ -84,11 +84,12 @@ class Args:
     without the curriculum is paid as one with it); "auto": the robot's own (two legs: {"v_max": 0.3,
     "yaw_max": 20, "spot_radius": 0.25, "drift_max": 0.03, "soft_gates": true}, see SWITCH_DEFAULTS; one leg: none)"""
     reward_switch_steps: int | None = None
-    """the step from which --switch-env-kwargs hold; default: halfway through stage 2, i.e. --curriculum-steps
-    plus half the rest (6.5M of 10M with --curriculum-steps 3000000), so that the robot has learned to jump
-    with the real motors before it is paid only for jumps in place. --resume may move it while neither the
-    old step nor the new one has been reached, and change --switch-env-kwargs while the switch is ahead
-    (both recorded in config.json)"""
+    """the step from which --switch-env-kwargs hold; default: --curriculum-steps plus a seventh of the rest
+    for two legs (4M of 10M with --curriculum-steps 3000000, 1M steps after the torque switch), so that the
+    robot has learned to jump with the real motors before it is paid only for jumps in place, and then has
+    most of stage 2 to learn to stay in place; halfway through stage 2 for one leg (see REWARD_SWITCH_AT).
+    --resume may move it while neither the old step nor the new one has been reached, and change
+    --switch-env-kwargs while the switch is ahead (both recorded in config.json)"""
 
     # --- run folder, logs, checkpoints
     results_dir: str = "runs"
@@ -284,7 +285,7 @@ INIT_ACTIONS = ("auto", "zero", "standing")
 # speed that still pays a hop (in 86 % of its steps faster than 0.08 m/s) while it drifts by only
 # 0.02-0.04 m/s; the averaged gate sees the drift and not the sway. From the start, a speed gate made it
 # timid (it learned to stand still before it jumped); at the torque switch itself the gates withheld almost
-# all of its height reward (the jumps learned at T_E do not pass them), so they come halfway through stage 2.
+# all of its height reward (the jumps learned at T_E do not pass them), so they come later (REWARD_SWITCH_AT).
 # Even there its jumps drifted about 7x drift_max, and gates that withhold the reward left it almost no
 # signal of which jumps drifted less; gates that scale the reward (soft_gates) did (from the same 6.0M
 # checkpoint: 5 of 5 jump tests landed, 0.22 m high, against 4 of 5 and 0.18 m).
@@ -293,8 +294,16 @@ SWITCH_DEFAULTS: dict[int, dict[str, Any]] = {
     2: {"v_max": 0.3, "yaw_max": 20.0, "spot_radius": 0.25, "drift_max": 0.03, "soft_gates": True},
 }
 
-# --anneal-lr-to default per robot. Two legs: the reward switch comes halfway through stage 2, and the
-# 3-D robot still has to learn to land its jumps after it. With the rate annealed to 0 (and the earlier,
+# --reward-switch-steps default per robot: the switch comes 1/N of the way into stage 2 (plain runs: into
+# the last two thirds, as a curriculum's). Two legs: a seventh (4M of 10M). Halfway (6.5M), 3.5M steps were
+# left to learn to stay in place and face ahead, and the 10M runs ended still learning it: fine-tuned 1M
+# more steps under the same gates, one turned half as much (median yaw drift 24-30 degrees instead of 49
+# over 30 s). At a third (5.33M), 0 of 2 seeds ended in place. At the torque switch itself the gates
+# withheld nearly all of the height reward while the robot relearned to jump at T_A. One leg: halfway.
+REWARD_SWITCH_AT = {1: 2, 2: 7}
+
+# --anneal-lr-to default per robot. Two legs: the 3-D robot still has to learn to land its jumps after the
+# reward switch. With the rate annealed to 0 (and the earlier,
 # looser gates), 34 % of its training episodes still ended in a fall at 10M steps; ending at a third of
 # the start rate (with a tighter speed gate), 7 %.
 ANNEAL_LR_TO = {1: 0.0, 2: 0.333}
@@ -310,9 +319,13 @@ ANNEAL_LR_TO = {1: 0.0, 2: 0.333}
 #   by 80 degrees or more (which a 30-s test sometimes reaches, and a 10-s training episode facing d seldom
 #   does) sees inputs it was never trained on: a symmetric policy started turned by 81-134 degrees fell
 #   within 2 flights in 3 of 3 tests; given these inputs instead, it turned back and landed 31-35 flights.
+# - observe_spot: the pelvis' horizontal offset from where the episode started, in the heading frame (2
+#   more inputs, clipped to +-1 m). The paper's observation has velocities only, so a policy paid for
+#   jumping in place cannot see how far it has drifted: without it, 2 of 3 seeds drifted 1.0-3.2 m in 30 s;
+#   with it (and the same reward), 0.25-0.98 m.
 TRAIN_ENV_DEFAULTS: dict[int, dict[str, Any]] = {
     1: {},
-    2: {"randomize_dynamics": 0.15, "heading_frame": True, "theta_d_clip": 25.0},
+    2: {"randomize_dynamics": 0.15, "heading_frame": True, "theta_d_clip": 25.0, "observe_spot": True},
 }
 
 
@@ -346,7 +359,7 @@ def resolved_reward_switch_steps(args: Args) -> int:
     if args.reward_switch_steps is not None:
         return args.reward_switch_steps
     curriculum_steps = resolved_curriculum_steps(args)
-    return curriculum_steps + max(0, args.total_timesteps - curriculum_steps) // 2
+    return curriculum_steps + max(0, args.total_timesteps - curriculum_steps) // REWARD_SWITCH_AT.get(args.legs, 2)
 
 
 EXPLORATIONS = ("auto", "independent", "mirror")

@@ -157,20 +157,23 @@ def test_the_switch_may_lengthen_the_training_episodes(tmp_path, monkeypatch):
     assert len(trained) == 4 and all(v == [500] * 250 + [1500] * 262 for v in trained)  # 10 s, then 30 s at 50 Hz
 
 
-def test_reward_switch_defaults_to_halfway_through_stage_2_and_moves_only_before_it_happens(tmp_path):
+def test_reward_switch_defaults_into_stage_2_per_robot_and_moves_only_before_it_happens(tmp_path):
     assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args(curriculum_steps=3_000_000,
-                                                               total_timesteps=10_000_000)) == 6_500_000
+                                                               total_timesteps=10_000_000)) == 6_500_000  # halfway
+    assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args(legs=2, curriculum_steps=3_000_000,
+                                                               total_timesteps=10_000_000)) == 4_000_000  # a 7th
     assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args()) == 20_000_000  # the paper's 10M + 20M
     # --curriculum-steps defaults to a third of the run, plain runs placing their switch as the curriculum's
     assert ppo_jump.resolved_curriculum_steps(ppo_jump.Args(total_timesteps=6_000_000)) == 2_000_000
-    assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args(legs=2, total_timesteps=9_000_000)) == 6_000_000
+    assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args(total_timesteps=9_000_000)) == 6_000_000
+    assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args(legs=2, total_timesteps=9_000_000)) == 3_857_142
     args = dict(legs=2, t_e=100.0, curriculum_steps=512, total_timesteps=1024, save_every=512)
     run_dir = ppo_jump.train(tiny_args(tmp_path, **args))
-    assert json.loads((run_dir / "config.json").read_text())["reward_switch_steps"] == 768
+    assert json.loads((run_dir / "config.json").read_text())["reward_switch_steps"] == 512 + 512 // 7
     (run_dir / "checkpoints" / "ckpt_000001024.pt").unlink()  # back to the checkpoint at 512: the switch is ahead
     ppo_jump.train(tiny_args(tmp_path, **args, resume=True, reward_switch_steps=900))
     config = json.loads((run_dir / "config.json").read_text())
-    assert config["reward_switch_steps"] == 900 and config["rescheduled"] == [{"at_step": 512, "from": 768, "to": 900}]
+    assert config["reward_switch_steps"] == 900 and config["rescheduled"] == [{"at_step": 512, "from": 585, "to": 900}]
     with pytest.raises(ppo_jump.UsageError, match="--reward-switch-steps is 600 but the run was made with 900"):
         ppo_jump.train(tiny_args(tmp_path, **{**args, "total_timesteps": 2048}, resume=True, reward_switch_steps=600))
 
@@ -183,6 +186,7 @@ def test_two_legged_defaults_are_resolved_and_recorded(tmp_path):
     assert config["ppo"]["anneal_lr_to"] == ppo_jump.ANNEAL_LR_TO[2] > 0
     assert config["env_kwargs"] == ppo_jump.TRAIN_ENV_DEFAULTS[2] and config["env_config"]["randomize_dynamics"] == 0.15
     assert config["env_config"]["heading_frame"] is True and config["env_config"]["theta_d_clip"] == 25.0
+    assert config["env_config"]["observe_spot"] is True
     assert config["symmetric_policy"] is True
     one = ppo_jump.train(tiny_args(tmp_path, legs=1, total_timesteps=512, save_every=512))
     config = json.loads((one / "config.json").read_text())
