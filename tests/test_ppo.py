@@ -71,7 +71,8 @@ def test_standing_init_action_holds_the_standing_pose(tmp_path, legs):
     args = tiny_args(tmp_path, legs=legs, t_a=50.0, total_timesteps=512, save_every=512, init_action="standing")
     run_dir = ppo_jump.train(args)
     act, _ = ppo_jump.load_policy(run_dir / "checkpoints" / "ckpt_000000000.pt")
-    env = ppo_jump.RangerJumpEnv(legs=legs, torque_limit=50.0)
+    observe_spot = json.loads((run_dir / "config.json").read_text())["env_config"]["observe_spot"]
+    env = ppo_jump.RangerJumpEnv(legs=legs, torque_limit=50.0, observe_spot=observe_spot)  # as it was trained
     obs, _ = env.reset(seed=0)
     standing = env.action_for(env.config["init_pose_deg"], 0.5)
     for _ in range(100):  # 2 s: the untrained policy's mean action stays near the standing pose's
