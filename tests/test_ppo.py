@@ -216,7 +216,8 @@ def test_a_run_saved_before_a_setting_existed_resumes_without_it(tmp_path, capsy
     """A run made before --exploration and --switch-env-kwargs existed goes on as it was made, not with
     today's two-legged defaults."""
     run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=512, save_every=512,
-                                       exploration="independent", switch_env_kwargs="{}"))  # fmt: skip
+                                       exploration="independent", switch_env_kwargs="{}",
+                                       env_kwargs='{"observe_spot": false}'))  # fmt: skip
     ckpt_path = run_dir / "checkpoints" / "ckpt_000000512.pt"
     ckpt = torch.load(ckpt_path, weights_only=True)
     for name in ("exploration", "switch_env_kwargs", "init_from", "anneal_lr_to"):
@@ -340,8 +341,10 @@ def test_a_symmetric_policy_acts_on_the_mirrored_state_with_the_mirrored_action(
     assert ckpt["config"]["symmetric_policy"] is True and ckpt["config"]["ppo"]["symmetric_policy"] is True
     loaded = ppo_jump.agent_from_checkpoint(ckpt)
     assert loaded.mirror is not None
-    act = ppo_jump.load_policy(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])[0]
-    np.testing.assert_allclose(act(mirrored[:1]), act(obs[:1])[ap] * as_, atol=1e-5)
+    act, cfg = ppo_jump.load_policy(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
+    op, os_, ap, as_ = ppo_jump.mirror_maps(2, observe_spot=cfg["env_config"]["observe_spot"])  # as it was trained
+    obs = np.random.default_rng(1).normal(0, 2, (1, len(op)))
+    np.testing.assert_allclose(act(obs[:, op] * os_), act(obs)[ap] * as_, atol=1e-5)
 
 
 def test_a_run_that_observes_its_spot_trains_symmetric_and_replays_with_it(tmp_path):
