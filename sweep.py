@@ -665,6 +665,12 @@ class RunResult:
     robust: str  # "passes", "fails", "no jump to test", "not tested"
     minutes: float  # training wall time
 
+    @property
+    def jumps_stably(self) -> bool | None:
+        """The two-legged criterion: its last jump test is a stable jump in place and its robustness
+        report passes the finer-solve check (None: the test did not log stability)."""
+        return None if self.stable is None else self.stable and self.robust == "passes"
+
 
 def read_results(out_dir: Path) -> dict[str, list[RunResult]]:
     """Every run of the grid folder, by experiment name."""
@@ -733,8 +739,8 @@ def claims(results: dict[str, list[RunResult]]) -> list[tuple[str, str, str]]:
                 numbers("1leg_te100_ta50", "1leg_te150_ta50")))  # fmt: skip
 
     def stable(e: str) -> tuple[int, int]:
-        rs = [r for r in results.get(e, []) if r.finished and r.stable is not None]
-        return sum(r.stable for r in rs), len(rs)
+        rs = [r for r in results.get(e, []) if r.finished and r.jumps_stably is not None]
+        return sum(bool(r.jumps_stably) for r in rs), len(rs)
 
     (k1, n1), others = stable("2leg_te100_ta50"), [stable("2leg_ta50"), stable("2leg_te150_ta50")]
     if n1 < 2 or any(n < 2 for _, n in others):
@@ -745,8 +751,9 @@ def claims(results: dict[str, list[RunResult]]) -> list[tuple[str, str, str]]:
         v4 = "does not hold"
     else:
         v4 = "unclear"
-    out.append(("two legs: a stable jump in place only with 100→50 (not with 50 alone or 150→50)", v4,
-                "; ".join(f"{e}: {k} of {n} stable" for e, (k, n) in
+    out.append(("two legs: a stable jump in place (that passes the finer-solve check) only with 100→50 (not "
+                "with 50 alone or 150→50)", v4,
+                "; ".join(f"{e}: {k} of {n} stable and passing" for e, (k, n) in
                           zip(("2leg_te100_ta50", "2leg_ta50", "2leg_te150_ta50"), [(k1, n1), *others]))))  # fmt: skip
     return out
 
@@ -762,19 +769,20 @@ def summary_markdown(out_dir: Path) -> str:
     if not results:
         raise UsageError(f"{out_dir}: no grid runs with a jump test yet (launch writes them)")
     lines = ["| experiment | finished runs | final jump test | best jump test | final tests that fell | "
-             "stable in place | robustness report passes | training time per run | paper, 30M steps |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+             "stable in place | robustness report passes | both | training time per run | paper, 30M steps |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
     for e, rs in results.items():
         done = [r for r in rs if r.finished]
         legs, t_e, t_a = EXPERIMENTS[e]
         unfinished = len(rs) - len(done)
         count = f"{len(done)}" + (f" (+{unfinished} unfinished)" if unfinished else "")
         stable = [r.stable for r in done if r.stable is not None]
+        both = [bool(r.jumps_stably) for r in done if r.jumps_stably is not None]
         tested = [r for r in done if r.robust != "not tested"]
         lines.append(
             f"| {e} | {count} | {mean_std([r.final for r in done])} | {mean_std([r.best for r in done])} | "
             f"{count_of([r.fell for r in done])} | {count_of(stable)} | "
-            f"{count_of([r.robust == 'passes' for r in tested])} | "
+            f"{count_of([r.robust == 'passes' for r in tested])} | {count_of(both)} | "
             f"{mean_std([r.minutes for r in done], ' min', '.0f')} | "
             f"{plot_results.PAPER_RESULTS.get((legs, t_e, t_a), '-')} |"
         )

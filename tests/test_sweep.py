@@ -76,6 +76,9 @@ def test_claim_verdicts_need_every_seed_on_one_side():
     results["2leg_te150_ta50"] = [result("2leg_te150_ta50", s, 0.1, False) for s in (1, 2)]
     results["2leg_te100_ta50"] = [result("2leg_te100_ta50", s, 0.25, True) for s in (1, 2, 3)]
     assert sweep.claims(results)[3][1] == "holds"
+    for r in results["2leg_te100_ta50"][:2]:
+        r.robust = "fails"  # in place at the nominal solve, not at the finer ones
+    assert sweep.claims(results)[3][1] == "unclear"  # 1 of 3 pass both: not most seeds
 
 
 @pytest.mark.parametrize(
