@@ -178,6 +178,9 @@ _ARG_RULES = {
     "friction": (lambda v: _finite(v) and v > 0, "a finite number > 0"),
     "mass_scale": (lambda v: _finite(v) and v > 0, "a finite factor > 0"),
     "obs_noise": (lambda v: _finite(v) and v >= 0, "a finite standard deviation >= 0"),
+    "push_force": (lambda v: _finite(v) and v >= 0, "a finite force >= 0 [N]"),
+    "push_interval": (lambda v: _finite(v) and v > 0, "a finite number > 0 [s]"),
+    "action_delay": (lambda v: _finite(v) and v >= 0, "a finite number >= 0 [s], at most one control period"),
     "randomize_dynamics": (lambda v: _finite(v) and 0 <= v < 1, "a finite fraction in [0, 1)"),
     "normalize_torque_obs": (lambda v: isinstance(v, (bool, np.bool_)), "True or False"),
     "heading_frame": (lambda v: isinstance(v, (bool, np.bool_)), "True or False"),
@@ -199,6 +202,9 @@ def check_env_args(args: dict[str, Any]) -> None:
         raise ValueError(
             f"physics_hz ({args['physics_hz']}) must be a positive multiple of control_hz ({args['control_hz']})"
         )
+    if args["action_delay"] * args["control_hz"] > 1 + 1e-9:
+        raise ValueError(f"action_delay ({args['action_delay']} s) must be at most one control period "
+                         f"(1 / control_hz = {1 / args['control_hz']:g} s)")  # fmt: skip
     if args["reset_yaw"] > 0 and args["legs"] != 2:
         raise ValueError(f"reset_yaw ({args['reset_yaw']}) needs legs=2: the planar robot cannot turn; use 0")
     if args["render_mode"] == "human" and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
@@ -228,6 +234,9 @@ SWITCH_ARGS = (*REWARD_ARGS, "max_episode_seconds")
 # constant, about three hops, so that the velocity swings within a hop average out and a steady drift of
 # a few cm per hop does not.
 DRIFT_SECONDS = 2.0
+
+# push_force: each push lasts this long [s] (5 control steps at 50 Hz).
+PUSH_SECONDS = 0.1
 
 # observe_spot: the offset from the start spot is clipped to +-this [m] in each axis, so that a robot that
 # has wandered far sees itself as far as this, and the normaliser's statistics stay those of a jump in place.
@@ -424,6 +433,14 @@ class RangerJumpEnv(gym.Env):
     | mass_scale | 1.0 | factor on every link's mass and inertia (rotor inertia excluded) |
     | obs_noise | 0.0 | std of Gaussian noise added to every observation value, in its own unit; in a |
     |           |     | run's training env: training only (its jump tests see exact values unless asked) |
+    | push_force | 0.0 | a probe of balance: every push_interval seconds a horizontal force of this size [N] |
+    |            |     | pushes the pelvis at its centre of mass for PUSH_SECONDS (0.1 s), in a direction drawn |
+    |            |     | from `self.np_random` at each push (two legs: any heading; one leg: forward or back); |
+    |            |     | 0: no push (and no draw). 100 N on the 20-kg robot is a 10 N·s shove, 0.5 m/s |
+    | push_interval | 2.0 | time between pushes [s]; the first comes push_interval after the reset |
+    | action_delay | 0.0 | a probe of latency [s], at most 1 / control_hz: a new action takes effect this long |
+    |              |     | after the step starts (rounded to physics substeps); until then the PD controller |
+    |              |     | tracks the last step's action (at an episode's first step, the new one at once) |
     | randomize_dynamics | 0.0 | training only: each episode scales the ground's friction, every link's mass and |
     |                    |     | inertia (rotor inertia included) and the motors' strength by factors drawn from |
     |                    |     | U(1 - this, 1 + this), one each; 0: no draw (jump tests always run at 0) |
@@ -477,6 +494,9 @@ class RangerJumpEnv(gym.Env):
         friction: float = 1.0,
         mass_scale: float = 1.0,
         obs_noise: float = 0.0,
+        push_force: float = 0.0,
+        push_interval: float = 2.0,
+        action_delay: float = 0.0,
         randomize_dynamics: float = 0.0,
         normalize_torque_obs: bool = True,
         heading_frame: bool = False,
@@ -514,6 +534,12 @@ class RangerJumpEnv(gym.Env):
         self.motor_no_load_speed = motor_no_load_speed
         self.motor_strength = float(motor_strength)
         self.obs_noise = float(obs_noise)
+        self.push_force = float(push_force)
+        self._push_every = max(1, int(round(push_interval * control_hz)))  # [steps]
+        self._push_steps = max(1, int(round(PUSH_SECONDS * control_hz)))
+        self._push = None  # the force [N] (world x, y, z) of the push under way
+        self._delay_substeps = int(round(action_delay * physics_hz))
+        self._last_command = None  # (target, bound) of the last step, which a delayed action keeps for a while
         self.normalize_torque_obs = normalize_torque_obs
         self.heading_frame = bool(heading_frame)
         self.theta_d_clip = None if theta_d_clip is None else math.radians(theta_d_clip)
@@ -722,6 +748,7 @@ class RangerJumpEnv(gym.Env):
         pb.performCollisionDetection(**self._c)  # contacts of the new pose, not the last step's
         self._torques = [0.0] * len(self._joints)
         self._steps = 0
+        self._push, self._last_command = None, None
         self._spot = None  # _observe takes the pelvis' position as the new spot
         obs, info = self._observe()
         self._drift = [0.0, 0.0]
@@ -732,7 +759,11 @@ class RangerJumpEnv(gym.Env):
     def step(self, action):
         target, bound = self._map_action(action)
         self._touched = False
-        self._torques = self._pd_substeps(target, bound)
+        if self.push_force > 0:
+            self._update_push()
+        before = self._last_command if self._delay_substeps > 0 and self._last_command is not None else None
+        self._torques = self._pd_substeps(target, bound, before)
+        self._last_command = (target, bound)
         self._steps += 1
 
         obs, info = self._observe()
@@ -759,13 +790,40 @@ class RangerJumpEnv(gym.Env):
         bound = ((a[n:] + 1.0) * 0.5 * self.torque_limit * self.motor_strength).tolist()
         return target, bound
 
-    def _pd_substeps(self, target: list[float], bound: list[float]) -> list[float]:
-        """eq. (8): PD torque clipped to +-T_lim_i * T_max, recomputed every physics substep."""
+    def _update_push(self) -> None:
+        """push_force: start a push every push_interval (a new direction each), end it after PUSH_SECONDS."""
+        into = self._steps % self._push_every
+        if self._steps > 0 and into == 0:
+            if self.legs == 1:  # the planar robot moves in x-z only
+                direction = (1.0 if self.np_random.random() < 0.5 else -1.0, 0.0)
+            else:
+                angle = self.np_random.uniform(0.0, 2.0 * math.pi)
+                direction = (math.cos(angle), math.sin(angle))
+            self._push = (self.push_force * direction[0], self.push_force * direction[1], 0.0)
+        elif into >= self._push_steps:
+            self._push = None
+
+    def _apply_push(self) -> None:
+        c = self._c
+        if self.legs == 1:
+            com = self._link_states(self._robot, [self._pelvis], computeForwardKinematics=1)[0][0]
+        else:
+            com = pb.getBasePositionAndOrientation(self._robot, **c)[0]
+        pb.applyExternalForce(self._robot, self._pelvis, self._push, com, pb.WORLD_FRAME, **c)
+
+    def _pd_substeps(self, target: list[float], bound: list[float], before=None) -> list[float]:
+        """eq. (8): PD torque clipped to +-T_lim_i * T_max, recomputed every physics substep. With
+        `before` (the last step's target and bound) the first action_delay substeps track that instead."""
         robot, joints, kp, kd = self._robot, self._joints, self.kp, self.kd
         n, w0, tmax = len(joints), self.motor_no_load_speed, self.torque_limit * self.motor_strength
         tau = [0.0] * n
         watch, touched = self.watch_substep_contacts, False  # read once, not at every substep
-        for _ in range(self.substeps):
+        new_target, new_bound, delayed = target, bound, self._delay_substeps if before is not None else 0
+        for sub in range(self.substeps):
+            if delayed:
+                target, bound = before if sub < delayed else (new_target, new_bound)
+            if self._push is not None:  # external forces last one stepSimulation
+                self._apply_push()
             states = self._joint_states(robot, joints)
             for i in range(n):
                 q, qd = states[i][0], states[i][1]

@@ -586,6 +586,9 @@ def test_reset_restores_the_same_start():
         ({"reset_yaw": 10.0}, "reset_yaw .* needs legs=2"),
         ({"randomize_dynamics": 1.0}, r"randomize_dynamics must be a finite fraction in \[0, 1\)"),
         ({"h_stimulus": "high"}, "h_stimulus must be None"),
+        ({"push_force": -1.0}, "push_force must be a finite force >= 0"),
+        ({"push_interval": 0.0}, "push_interval must be"),
+        ({"action_delay": 0.03}, r"action_delay \(0.03 s\) must be at most one control period"),
     ],
 )
 def test_bad_constructor_arguments(kwargs, match):
@@ -705,3 +708,59 @@ def test_observe_spot_adds_the_offset_from_the_start_in_the_heading_frame(legs):
         np.testing.assert_allclose(obs[spot], [0.4, -1.0], atol=0.02)
     plain.close()
     env.close()
+
+
+# ---------------------------------------------------------------- probes: pushes and latency
+def pelvis_xy(env):
+    c = {"physicsClientId": env._cid}
+    if env.legs == 1:  # the planar robot's x slider
+        return np.array([pb.getJointState(env._robot, env._planar[0], **c)[0], 0.0])
+    return np.array(pb.getBasePositionAndOrientation(env._robot, **c)[0][:2])
+
+
+def stand(env, seconds, seed=0):
+    env.reset(seed=seed)
+    hold = env.action_for(STANDING, 1.0)
+    path = []
+    for _ in range(int(seconds * 50)):
+        env.step(hold)
+        path.append(pelvis_xy(env))
+    return np.array(path)
+
+
+STANDING = (10.0, -20.0, 10.0)
+
+
+@pytest.mark.parametrize("legs", [1, 2])
+def test_push_shoves_the_pelvis_sideways_on_schedule(legs):
+    quiet, pushed = (RangerJumpEnv(legs=legs, torque_limit=100.0, push_force=f, push_interval=1.0) for f in (0, 300))
+    a, b = stand(quiet, 1.5), stand(pushed, 1.5)
+    np.testing.assert_array_equal(a[:50], b[:50])  # nothing before the first push, at 1 s
+    moved = np.linalg.norm(b[-1] - b[49]) - np.linalg.norm(a[-1] - a[49])
+    assert moved > 0.05, f"a 30 N·s shove moved the pelvis only {moved:.3f} m"
+    again = stand(pushed, 1.5)
+    np.testing.assert_array_equal(b, again)  # the push direction is drawn from the reset seed
+    other = stand(pushed, 1.5, seed=1)
+    assert legs == 1 or not np.allclose(np.diff(b[49:], axis=0), np.diff(other[49:], axis=0), atol=1e-4)
+    quiet.close()
+    pushed.close()
+
+
+def test_action_delay_keeps_the_last_action_for_a_while():
+    def run(delay, actions):
+        env = RangerJumpEnv(legs=2, torque_limit=100.0, action_delay=delay)
+        env.reset(seed=0)
+        for a in actions:
+            obs = env.step(a)[0]
+        env.close()
+        return obs
+
+    first = RangerJumpEnv(legs=2).action_for(STANDING, 1.0)
+    second = RangerJumpEnv(legs=2).action_for((40.0, -90.0, 30.0), 1.0)
+    # a whole control period of delay: the second action does not act before the third step
+    np.testing.assert_array_equal(run(0.02, [first, second]), run(0.0, [first, first]))
+    # half a period: the second step tracks the first action, then the second
+    half = run(0.01, [first, second])
+    assert not np.allclose(half, run(0.0, [first, first])) and not np.allclose(half, run(0.0, [first, second]))
+    # the first step of an episode has no earlier action: the new one acts at once
+    np.testing.assert_array_equal(run(0.02, [second]), run(0.0, [second]))
