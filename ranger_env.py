@@ -259,8 +259,10 @@ ENV_ARGS = tuple(_ARG_RULES)
 NOT_ENV_KWARGS = ("legs", "torque_limit", "render_mode")
 
 # Options that belong to training only: a jump test (evaluate.py) starts every robot standing, on the nominal
-# dynamics, with exact sensors (unless the test itself asks for other settings).
-TEST_START = {"reset_drop_height": 0.0, "reset_yaw": 0.0, "randomize_dynamics": 0.0, "obs_noise": 0.0}
+# dynamics, with exact sensors and no pushes (unless the test itself asks for other settings). action_delay is
+# not among them: a latency is the robot's, and its jump tests have it too.
+TEST_START = {"reset_drop_height": 0.0, "reset_yaw": 0.0, "randomize_dynamics": 0.0, "obs_noise": 0.0,
+              "push_force": 0.0}
 
 
 def to_heading_frame(orn: np.ndarray, ang: np.ndarray, yaw: float) -> tuple[np.ndarray, np.ndarray]:
@@ -436,7 +438,8 @@ class RangerJumpEnv(gym.Env):
     | push_force | 0.0 | a probe of balance: every push_interval seconds a horizontal force of this size [N] |
     |            |     | pushes the pelvis at its centre of mass for PUSH_SECONDS (0.1 s), in a direction drawn |
     |            |     | from `self.np_random` at each push (two legs: any heading; one leg: forward or back); |
-    |            |     | 0: no push (and no draw). 100 N on the 20-kg robot is a 10 N·s shove, 0.5 m/s |
+    |            |     | 0: no push (and no draw). 100 N on the 20-kg robot is a 10 N·s shove, 0.5 m/s. In a |
+    |            |     | run's training env: training only (its jump tests are not pushed unless asked) |
     | push_interval | 2.0 | time between pushes [s]; the first comes push_interval after the reset |
     | action_delay | 0.0 | a probe of latency [s], at most 1 / control_hz: a new action takes effect this long |
     |              |     | after the step starts (rounded to physics substeps); until then the PD controller |

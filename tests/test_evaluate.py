@@ -168,17 +168,19 @@ def test_jump_tests_start_standing_whatever_the_training_start() -> None:
     env.close()
 
 
-def test_a_run_trained_with_sensor_noise_is_tested_with_exact_sensors_unless_the_test_adds_noise() -> None:
+def test_a_run_trained_with_sensor_noise_or_pushes_is_tested_without_unless_the_test_adds_them() -> None:
     seen: list[np.ndarray] = []
 
     def recording(obs: np.ndarray) -> np.ndarray:
         seen.append(obs.copy())
         return np.zeros(6, dtype=np.float32)  # one leg: 3 joint targets, 3 torque shares
 
-    trained = {"obs_noise": 0.5, "randomize_dynamics": 0.2}
+    trained = {"obs_noise": 0.5, "randomize_dynamics": 0.2, "push_force": 40.0, "action_delay": 0.01}
     env = evaluate.jump_test_env(1, 50.0, 0.2, trained)
-    assert env.obs_noise == 0.0 and env.config["randomize_dynamics"] == 0.0
+    assert env.obs_noise == 0.0 and env.config["randomize_dynamics"] == 0.0 and env.push_force == 0.0
+    assert env.config["action_delay"] == 0.01  # a latency is the robot's: tested with it
     env.close()
+    trained.pop("action_delay")
     exact = evaluate.jump_test(recording, 1, 50.0, 0.1, trained)
     clean, seen[:] = list(seen), []
     assert evaluate.jump_test(recording, 1, 50.0, 0.1, {}) == exact and np.array_equal(seen, clean)
