@@ -764,8 +764,7 @@ class RangerJumpEnv(gym.Env):
         self._touched = False
         if self.push_force > 0:
             self._update_push()
-        before = self._last_command if self._delay_substeps > 0 and self._last_command is not None else None
-        self._torques = self._pd_substeps(target, bound, before)
+        self._torques = self._pd_substeps(target, bound, self._last_command)
         self._last_command = (target, bound)
         self._steps += 1
 
@@ -816,16 +815,18 @@ class RangerJumpEnv(gym.Env):
 
     def _pd_substeps(self, target: list[float], bound: list[float], before=None) -> list[float]:
         """eq. (8): PD torque clipped to +-T_lim_i * T_max, recomputed every physics substep. With
-        `before` (the last step's target and bound) the first action_delay substeps track that instead."""
+        `before` (the last step's target and bound; None at an episode's first step) the first
+        action_delay substeps track that instead."""
         robot, joints, kp, kd = self._robot, self._joints, self.kp, self.kd
         n, w0, tmax = len(joints), self.motor_no_load_speed, self.torque_limit * self.motor_strength
         tau = [0.0] * n
         watch, touched = self.watch_substep_contacts, False  # read once, not at every substep
-        new_target, new_bound, delayed = target, bound, self._delay_substeps if before is not None else 0
+        push = self._push is not None  # set for the whole step by _update_push
+        delayed, now = (self._delay_substeps if before is not None else 0), (target, bound)
         for sub in range(self.substeps):
             if delayed:
-                target, bound = before if sub < delayed else (new_target, new_bound)
-            if self._push is not None:  # external forces last one stepSimulation
+                target, bound = before if sub < delayed else now
+            if push:  # external forces last one stepSimulation
                 self._apply_push()
             states = self._joint_states(robot, joints)
             for i in range(n):

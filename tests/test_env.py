@@ -19,7 +19,14 @@ sys.path.insert(0, str(ROOT / "urdf"))
 import build_urdf  # noqa: E402
 
 from evaluate import open_loop_jump  # noqa: E402
-from ranger_env import SCRIPTED_JUMPS, RangerJumpEnv, mirror_maps, obs_layout, scripted_jump  # noqa: E402
+from ranger_env import (  # noqa: E402
+    SCRIPTED_JUMPS,
+    STANDING_POSE_DEG,
+    RangerJumpEnv,
+    mirror_maps,
+    obs_layout,
+    scripted_jump,
+)
 
 TABLE1_MASS = {"pelvis": 2.0, "hip": 1.0, "thigh": 6.4, "shank": 1.3, "foot": 0.3}
 TABLE1_RANGE_DEG = {"hfe": (-50, 50), "kfe": (-110, 10), "apd": (-50, 50), "left_haa": (-20, 0), "right_haa": (0, 20)}
@@ -720,15 +727,12 @@ def pelvis_xy(env):
 
 def stand(env, seconds, seed=0):
     env.reset(seed=seed)
-    hold = env.action_for(STANDING, 1.0)
+    hold = env.action_for(STANDING_POSE_DEG, 1.0)
     path = []
-    for _ in range(int(seconds * 50)):
+    for _ in range(round(seconds / env.control_dt)):
         env.step(hold)
         path.append(pelvis_xy(env))
     return np.array(path)
-
-
-STANDING = (10.0, -20.0, 10.0)
 
 
 @pytest.mark.parametrize("legs", [1, 2])
@@ -755,7 +759,7 @@ def test_action_delay_keeps_the_last_action_for_a_while():
         env.close()
         return obs
 
-    first = RangerJumpEnv(legs=2).action_for(STANDING, 1.0)
+    first = RangerJumpEnv(legs=2).action_for(STANDING_POSE_DEG, 1.0)
     second = RangerJumpEnv(legs=2).action_for((40.0, -90.0, 30.0), 1.0)
     # a whole control period of delay: the second action does not act before the third step
     np.testing.assert_array_equal(run(0.02, [first, second]), run(0.0, [first, first]))
