@@ -34,7 +34,8 @@ from typing import Annotated, Any
 import numpy as np
 import tyro
 
-from ranger_env import SCRIPTED_JUMPS, TEST_START, RangerJumpEnv, obs_layout, pb  # pb: pybullet, no banner
+# pb: pybullet, imported without its banner
+from ranger_env import PUSH_SECONDS, SCRIPTED_JUMPS, TEST_START, RangerJumpEnv, obs_layout, pb
 
 # ============================================================================ one rollout, one flight
 MIN_FLIGHT_SECONDS = 0.06  # a flight shorter than this (3 control steps) is contact chatter, not a jump
@@ -238,10 +239,21 @@ def open_loop_jump(legs: int, torque_limit: float, jump: str = "crouch", **env_k
 
 OBS_NOISE_SIGMA = 0.02  # std of the Gaussian noise added to every observation value, in its own unit
 SOLVE_TOLERANCE = 0.10  # a finer solve may change the max jump height by at most this fraction
+PUSH_IMPULSES = (1.0, 2.0)  # [N·s] horizontal shoves of the pelvis (PUSH_SECONDS long), one every PUSH_INTERVAL
+PUSH_INTERVAL = 3.0  # [s]
+EXTRA_LATENCY = 0.010  # [s] added to the run's own action_delay (at most one control period in all)
 
 
 def conditions(env_config: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """Name -> env settings that differ from the trained ones."""
+    """Name -> env settings that differ from the trained ones. Only the finer solves (`FINER_SOLVES`) decide
+    whether a report passes; the rest say how far the jump carries beyond the one robot it was trained on."""
+    pushes = {f"pushes {j:g} N·s every {PUSH_INTERVAL:g} s": {"push_force": j / PUSH_SECONDS,
+                                                                "push_interval": PUSH_INTERVAL}
+              for j in PUSH_IMPULSES}  # fmt: skip
+    delay = env_config.get("action_delay", 0.0) + EXTRA_LATENCY
+    latency = {f"latency +{1000 * EXTRA_LATENCY:g} ms": {"action_delay": delay}}
+    if delay > 1.0 / env_config.get("control_hz", 50) + 1e-12:
+        latency = {}
     return {
         "nominal": {},
         "2x physics rate": {"physics_hz": 2 * env_config["physics_hz"]},
@@ -253,10 +265,15 @@ def conditions(env_config: dict[str, Any]) -> dict[str, dict[str, Any]]:
         "masses +10 %": {"mass_scale": 1.1 * env_config["mass_scale"]},
         "motor strength -10 %": {"motor_strength": 0.9 * env_config["motor_strength"]},
         f"observation noise {OBS_NOISE_SIGMA:g}": {"obs_noise": OBS_NOISE_SIGMA},
+        **pushes,
+        **latency,
     }
 
 
 FINER_SOLVES = ("2x physics rate", "5x solver iterations")
+# The conditions that disturb the robot rather than its solve or its build (summarised per experiment by sweep.py).
+PERTURBATIONS = tuple(f"pushes {j:g} N·s every {PUSH_INTERVAL:g} s" for j in PUSH_IMPULSES) + (
+    f"latency +{1000 * EXTRA_LATENCY:g} ms",)
 
 
 def one_thread() -> None:

@@ -664,12 +664,28 @@ class RunResult:
     stable: bool | None  # the last jump test is a stable jump in place (None: not logged)
     robust: str  # "passes", "fails", "no jump to test", "not tested"
     minutes: float  # training wall time
+    landed: dict[str, tuple[int, int]]  # perturbation condition -> (tests without a fall, tests), current report
 
     @property
     def jumps_stably(self) -> bool | None:
         """The two-legged criterion: its last jump test is a stable jump in place and its robustness
         report passes the finer-solve check (None: the test did not log stability)."""
         return None if self.stable is None else self.stable and self.robust == "passes"
+
+
+def perturbed_landings(run_dir: Path) -> dict[str, tuple[int, int]]:
+    """(tests without a fall, tests) per perturbation condition (pushes, latency) of the run's current
+    robustness report; empty for a report made before the report had them, or no current report."""
+    import evaluate
+
+    if not robustness_is_current(run_dir):
+        return {}
+    try:
+        report = json.loads((run_dir / "robustness.json").read_text())
+        return {name: (sum(not t["fell"] for t in c["tests"]), len(c["tests"]))
+                for name, c in report["conditions"].items() if name in evaluate.PERTURBATIONS}  # fmt: skip
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
 
 
 def read_results(out_dir: Path) -> dict[str, list[RunResult]]:
@@ -693,7 +709,7 @@ def read_results(out_dir: Path) -> dict[str, list[RunResult]]:
         by_experiment.setdefault(experiment, []).append(RunResult(
             run.folder.name, int(seed), bool(total) and done >= total, done, last["max_jump_height"],
             float(np.nanmax(heights)), last["fell"] > 0, stable, robust,
-            plot_results.training_seconds(run.train) / 60))  # fmt: skip
+            plot_results.training_seconds(run.train) / 60, perturbed_landings(run.folder)))  # fmt: skip
     return {e: sorted(by_experiment[e], key=lambda r: r.seed) for e in EXPERIMENTS if e in by_experiment}
 
 
@@ -762,15 +778,28 @@ def count_of(flags: list[bool]) -> str:
     return f"{sum(flags)} of {len(flags)}" if flags else "-"
 
 
+def landed_text(runs: list[RunResult], condition: str) -> str:
+    """Jump tests that did not fall under `condition`, over the finished runs whose report has it."""
+    counts = [r.landed[condition] for r in runs if condition in r.landed]
+    if not counts:
+        return "-"
+    runs_text = f"{len(counts)} run" + ("s" if len(counts) > 1 else "")
+    return f"{sum(k for k, _ in counts)} of {sum(n for _, n in counts)} ({runs_text})"
+
+
 def summary_markdown(out_dir: Path) -> str:
+    import evaluate
     import plot_results
 
     results = read_results(out_dir)
     if not results:
         raise UsageError(f"{out_dir}: no grid runs with a jump test yet (launch writes them)")
+    perturbations = list(evaluate.PERTURBATIONS)
     lines = ["| experiment | finished runs | final jump test | best jump test | final tests that fell | "
-             "stable in place | robustness report passes | both | training time per run | paper, 30M steps |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+             "stable in place | robustness report passes | both | "
+             + " | ".join(f"{p.split(' every ')[0]}: tests landed" for p in perturbations)
+             + " | training time per run | paper, 30M steps |",
+             "| --- " * (10 + len(perturbations)) + "|"]  # fmt: skip
     for e, rs in results.items():
         done = [r for r in rs if r.finished]
         legs, t_e, t_a = EXPERIMENTS[e]
@@ -783,7 +812,8 @@ def summary_markdown(out_dir: Path) -> str:
             f"| {e} | {count} | {mean_std([r.final for r in done])} | {mean_std([r.best for r in done])} | "
             f"{count_of([r.fell for r in done])} | {count_of(stable)} | "
             f"{count_of([r.robust == 'passes' for r in tested])} | {count_of(both)} | "
-            f"{mean_std([r.minutes for r in done], ' min', '.0f')} | "
+            + "".join(f"{landed_text(done, p)} | " for p in perturbations)
+            + f"{mean_std([r.minutes for r in done], ' min', '.0f')} | "
             f"{plot_results.PAPER_RESULTS.get((legs, t_e, t_a), '-')} |"
         )
     lines += ["", "| the paper's claim | verdict | final jump test, mean ± std over finished seeds |",

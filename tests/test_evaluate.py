@@ -189,6 +189,20 @@ def test_a_run_trained_with_sensor_noise_or_pushes_is_tested_without_unless_the_
     assert len(seen) == len(clean) and 0.005 < np.std(np.array(seen) - np.array(clean)) < 0.05
 
 
+def test_the_report_pushes_and_delays_on_top_of_the_trained_robot() -> None:
+    env_config = {"physics_hz": 1000, "solver_iterations": 10, "mass_scale": 1.0, "motor_strength": 1.0,
+                  "control_hz": 50}  # fmt: skip
+    conds = evaluate.conditions(env_config)
+    assert set(evaluate.PERTURBATIONS) <= set(conds) and set(evaluate.FINER_SOLVES) <= set(conds)
+    pushes = [conds[name] for name in evaluate.PERTURBATIONS if name.startswith("pushes")]
+    assert [p["push_force"] * evaluate.PUSH_SECONDS for p in pushes] == pytest.approx(evaluate.PUSH_IMPULSES)
+    assert conds["latency +10 ms"] == {"action_delay": pytest.approx(0.010)}
+    # a robot trained with 5 ms of latency is tested with 15 ms; one with 15 ms has no room in a 20-ms period
+    assert evaluate.conditions({**env_config, "action_delay": 0.005})["latency +10 ms"]["action_delay"] == \
+        pytest.approx(0.015)  # fmt: skip
+    assert "latency +10 ms" not in evaluate.conditions({**env_config, "action_delay": 0.015})
+
+
 def test_held_inputs_are_those_that_hardly_varied_in_training(capsys: pytest.CaptureFixture[str]) -> None:
     ckpt = ROOT / "results" / "1leg_ta100_s1" / "checkpoints" / "ckpt_003002368.pt"
     plain, _ = ppo_jump.load_policy(ckpt)

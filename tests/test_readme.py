@@ -1,4 +1,5 @@
-"""README.md stays true: its equation table names functions that exist, and every flag has one role."""
+"""README.md stays true: its equation table names functions that exist, every flag has one role, and its
+generated tables are what their commands print."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import re
 import sys
 from dataclasses import fields
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -38,3 +41,18 @@ def test_every_flag_is_experiment_learning_or_run_only():
     learning, run_only = set(ppo_jump.PPO_SETTINGS), set(ppo_jump.RUN_ONLY_FLAGS)
     assert not (experiment & learning or experiment & run_only or learning & run_only)
     assert {f.name for f in fields(ppo_jump.Args)} == experiment | learning | run_only
+
+
+def test_generated_blocks_are_what_their_commands_print():
+    """The README's tables of results (run table, grid status and summary, bounds) are regenerated, not typed."""
+    import subprocess
+
+    dirty = subprocess.run(["git", "status", "--porcelain", "--", "results", "README.md"], cwd=ROOT,
+                           capture_output=True, text=True)  # fmt: skip
+    if dirty.returncode != 0:
+        pytest.skip("not a git checkout: cannot tell whether results/ is committed")
+    if dirty.stdout.strip():
+        pytest.skip("results/ or README.md has uncommitted changes (a run is writing); checked on a clean checkout")
+    done = subprocess.run([sys.executable, "tools/readme_blocks.py", "--check"], cwd=ROOT, capture_output=True,
+                          text=True)  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr

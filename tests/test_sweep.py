@@ -48,7 +48,16 @@ def test_the_grid_keeps_the_papers_stage_ratio_and_names_runs_like_the_trainer(t
 
 
 def result(name: str, seed: int, final: float, stable: bool | None = None, finished: bool = True):
-    return sweep.RunResult(f"{name}_s{seed}", seed, finished, 100, final, final, False, stable, "passes", 1.0)
+    return sweep.RunResult(f"{name}_s{seed}", seed, finished, 100, final, final, False, stable, "passes", 1.0, {})
+
+
+def test_perturbed_landings_are_summed_over_the_runs_whose_report_has_them():
+    runs = [result("2leg_te100_ta50", s, 0.4) for s in (1, 2, 3)]
+    runs[0].landed = {"latency +10 ms": (4, 5)}
+    runs[1].landed = {"latency +10 ms": (1, 5)}  # run 3: a report from before it had the condition
+    assert sweep.landed_text(runs, "latency +10 ms") == "5 of 10 (2 runs)"
+    assert sweep.landed_text(runs[:1], "latency +10 ms") == "4 of 5 (1 run)"
+    assert sweep.landed_text(runs, "pushes 1 N·s every 3 s") == "-"
 
 
 def test_claim_verdicts_need_every_seed_on_one_side():
@@ -174,6 +183,7 @@ def test_local_grid_runs_skips_what_is_finished_and_resumes_what_was_stopped(tmp
     assert "| 1leg_ta100 | 2 |" in summary and "| 1leg_ta50 | 1 |" in summary, summary
     row = next(line for line in summary.splitlines() if line.startswith("| 1leg_ta100 |")).split("|")
     assert row[7].strip().endswith("of 1")  # robustness: s1's report counts, s2 has none
+    assert [row[k].strip().endswith("of 1 (1 run)") for k in (9, 10, 11)] == [True] * 3, row  # pushes, latency
     assert "one leg: 100→50 beats 50 N·m alone" in summary and "unclear (fewer than 2 finished seeds)" in summary
 
 

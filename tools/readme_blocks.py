@@ -1,0 +1,79 @@
+"""Regenerate (or check) the README's generated blocks from the commands that make them.
+
+A generated block in README.md is opened by a comment that names the command, and closed by an
+end comment:
+
+    <!-- grid: python sweep.py status results/grid -->
+    ...what that command prints...
+    <!-- end of grid -->
+
+If the block's old text was a fenced code block, the new text is fenced too. Usage, from the
+repository root:
+
+    python tools/readme_blocks.py            # rewrite every block from its command
+    python tools/readme_blocks.py --check    # exit 1 and name the stale blocks, change nothing
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+OPEN = re.compile(r"^<!-- (?P<name>[a-z][a-z0-9_-]*): (?P<command>python [^\n]*?) -->$", re.MULTILINE)
+
+
+def blocks(text: str) -> list[tuple[str, str, int, int]]:
+    """(name, command, start, end) of each block's body: text[start:end] lies between its two comments."""
+    found = []
+    for match in OPEN.finditer(text):
+        name, command = match["name"], match["command"]
+        close = f"<!-- end of {name} -->"
+        end = text.find(close, match.end())
+        if end < 0:
+            raise SystemExit(f"README.md: block {name!r} has no closing '{close}' line")
+        found.append((name, command, match.end() + 1, end))
+    return found
+
+
+def render(command: str, old_body: str) -> str:
+    argv = shlex.split(command)
+    argv[0] = sys.executable
+    done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"`{command}` failed (exit {done.returncode}): {done.stderr.strip().splitlines()[-1:]}")
+    out = done.stdout.rstrip("\n") + "\n"
+    return f"```\n{out}```\n" if old_body.startswith("```") else out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--check", action="store_true", help="only report stale blocks (exit 1 if any)")
+    parser.add_argument("--readme", type=Path, default=ROOT / "README.md")
+    args = parser.parse_args(argv)
+    text = args.readme.read_text()
+    stale, pieces, last = [], [], 0
+    for name, command, start, end in blocks(text):
+        new = render(command, text[start:end])
+        if new != text[start:end]:
+            stale.append(name)
+        pieces += [text[last:start], new]
+        last = end
+    pieces.append(text[last:])
+    if args.check:
+        if stale:
+            print(f"stale README blocks: {', '.join(stale)} (run `python tools/readme_blocks.py`)")
+            return 1
+        print("every README block matches its command")
+        return 0
+    args.readme.write_text("".join(pieces))
+    print(f"rewrote {len(stale)} block(s): {', '.join(stale) or '-'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
