@@ -797,7 +797,7 @@ def summary_markdown(out_dir: Path) -> str:
     perturbations = list(evaluate.PERTURBATIONS)
     lines = ["| experiment | finished runs | final jump test | best jump test | final tests that fell | "
              "stable in place | robustness report passes | both | "
-             + " | ".join(f"{p.split(' every ')[0]}: tests landed" for p in perturbations)
+             + " | ".join(f"{p.split(' every ')[0]}: tests without a fall" for p in perturbations)
              + " | training time per run | paper, 30M steps |",
              "| --- " * (10 + len(perturbations)) + "|"]  # fmt: skip
     for e, rs in results.items():
