@@ -32,6 +32,7 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing as mp
+import os
 import shlex
 import sys
 import time
@@ -569,4 +570,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except BrokenPipeError:  # the reader went away (`| head`): not an error of ours, and no traceback
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        sys.exit(1)

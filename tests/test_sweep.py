@@ -51,6 +51,15 @@ def result(name: str, seed: int, final: float, stable: bool | None = None, finis
     return sweep.RunResult(f"{name}_s{seed}", seed, finished, 100, final, final, False, stable, "passes", 1.0, {})
 
 
+def test_a_reader_that_goes_away_is_no_traceback():
+    """`python sweep.py summary DIR | head -1`: the pipe closes before the table is written."""
+    proc = subprocess.Popen([sys.executable, str(ROOT / "sweep.py"), "summary", str(ROOT / "results" / "grid")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT, text=True)  # fmt: skip
+    proc.stdout.close()  # before the child has even imported its modules
+    err = proc.stderr.read()
+    assert proc.wait(timeout=120) == 1 and "Traceback" not in err, err
+
+
 def test_perturbed_landings_are_summed_over_the_runs_whose_report_has_them():
     runs = [result("2leg_te100_ta50", s, 0.4) for s in (1, 2, 3)]
     runs[0].landed = {"latency +10 ms": (4, 5)}
