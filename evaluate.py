@@ -24,7 +24,7 @@ from __future__ import annotations
 import json
 import math
 import multiprocessing as mp
-import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Container, Sequence
@@ -36,7 +36,7 @@ import numpy as np
 import tyro
 
 # pb: pybullet, imported without its banner
-from ranger_env import PUSH_SECONDS, SCRIPTED_JUMPS, TEST_START, RangerJumpEnv, obs_layout, pb
+from ranger_env import SCRIPTED_JUMPS, TEST_START, RangerJumpEnv, delay_fits, obs_layout, pb, push_steps
 
 # ============================================================================ one rollout, one flight
 MIN_FLIGHT_SECONDS = 0.06  # a flight shorter than this (3 control steps) is contact chatter, not a jump
@@ -240,21 +240,24 @@ def open_loop_jump(legs: int, torque_limit: float, jump: str = "crouch", **env_k
 
 OBS_NOISE_SIGMA = 0.02  # std of the Gaussian noise added to every observation value, in its own unit
 SOLVE_TOLERANCE = 0.10  # a finer solve may change the max jump height by at most this fraction
-PUSH_IMPULSES = (1.0, 2.0)  # [N·s] horizontal shoves of the pelvis (PUSH_SECONDS long), one every PUSH_INTERVAL
-PUSH_INTERVAL = 3.0  # [s]
+PUSH_IMPULSES = (1.0, 2.0)  # [N·s] horizontal shoves of the pelvis (ranger_env.PUSH_SECONDS long)
+PUSH_INTERVAL = 3.0  # [s] one shove every this long
 EXTRA_LATENCY = 0.010  # [s] added to the run's own action_delay (at most one control period in all)
+# The conditions that disturb the robot rather than its solve or its build (summarised per experiment by sweep.py).
+PUSH_CONDITIONS = tuple(f"pushes {j:g} N·s every {PUSH_INTERVAL:g} s" for j in PUSH_IMPULSES)
+LATENCY_CONDITION = f"latency +{1000 * EXTRA_LATENCY:g} ms"
+PERTURBATIONS = (*PUSH_CONDITIONS, LATENCY_CONDITION)
 
 
 def conditions(env_config: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """Name -> env settings that differ from the trained ones. Only the finer solves (`FINER_SOLVES`) decide
-    whether a report passes; the rest say how far the jump carries beyond the one robot it was trained on."""
-    pushes = {f"pushes {j:g} N·s every {PUSH_INTERVAL:g} s": {"push_force": j / PUSH_SECONDS,
-                                                                "push_interval": PUSH_INTERVAL}
-              for j in PUSH_IMPULSES}  # fmt: skip
+    """Name -> env settings that differ from the trained ones. Whether a report passes is decided by the
+    nominal replay and the finer solves (`FINER_SOLVES`) alone; the rest say how far the jump carries beyond
+    the one robot it was trained on. The latency row is left out where the run's own delay leaves no room."""
+    hz = env_config["control_hz"]
+    pushes = {name: {"push_force": j * hz / push_steps(hz), "push_interval": PUSH_INTERVAL}
+              for name, j in zip(PUSH_CONDITIONS, PUSH_IMPULSES)}  # fmt: skip
     delay = env_config.get("action_delay", 0.0) + EXTRA_LATENCY
-    latency = {f"latency +{1000 * EXTRA_LATENCY:g} ms": {"action_delay": delay}}
-    if delay > 1.0 / env_config.get("control_hz", 50) + 1e-12:
-        latency = {}
+    latency = {LATENCY_CONDITION: {"action_delay": delay}} if delay_fits(delay, hz) else {}
     return {
         "nominal": {},
         "2x physics rate": {"physics_hz": 2 * env_config["physics_hz"]},
@@ -272,9 +275,6 @@ def conditions(env_config: dict[str, Any]) -> dict[str, dict[str, Any]]:
 
 
 FINER_SOLVES = ("2x physics rate", "5x solver iterations")
-# The conditions that disturb the robot rather than its solve or its build (summarised per experiment by sweep.py).
-PERTURBATIONS = tuple(f"pushes {j:g} N·s every {PUSH_INTERVAL:g} s" for j in PUSH_IMPULSES) + (
-    f"latency +{1000 * EXTRA_LATENCY:g} ms",)
 
 
 def one_thread() -> None:
@@ -930,8 +930,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except BrokenPipeError:  # the reader went away (`| head`): not an error of ours, and no traceback
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        sys.exit(1)
+    if hasattr(signal, "SIGPIPE"):  # a reader that goes away (`| head`) ends this quietly, as any Unix tool
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)
+    sys.exit(main())

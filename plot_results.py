@@ -39,9 +39,9 @@ import csv
 import fnmatch
 import json
 import math
-import os
 import re
 import shlex
+import signal
 import sys
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -953,8 +953,6 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except BrokenPipeError:  # the reader went away (`| head`): not an error of ours, and no traceback
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        sys.exit(1)
+    if hasattr(signal, "SIGPIPE"):  # a reader that goes away (`| head`) ends this quietly, as any Unix tool
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)
+    sys.exit(main())

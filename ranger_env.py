@@ -202,7 +202,7 @@ def check_env_args(args: dict[str, Any]) -> None:
         raise ValueError(
             f"physics_hz ({args['physics_hz']}) must be a positive multiple of control_hz ({args['control_hz']})"
         )
-    if args["action_delay"] * args["control_hz"] > 1 + 1e-9:
+    if not delay_fits(args["action_delay"], args["control_hz"]):
         raise ValueError(f"action_delay ({args['action_delay']} s) must be at most one control period "
                          f"(1 / control_hz = {1 / args['control_hz']:g} s)")  # fmt: skip
     if args["reset_yaw"] > 0 and args["legs"] != 2:
@@ -237,6 +237,16 @@ DRIFT_SECONDS = 2.0
 
 # push_force: each push lasts this long [s] (5 control steps at 50 Hz).
 PUSH_SECONDS = 0.1
+
+
+def push_steps(control_hz: int) -> int:
+    """How many control steps a push lasts: PUSH_SECONDS, rounded to whole steps (at least one)."""
+    return max(1, int(round(PUSH_SECONDS * control_hz)))
+
+
+def delay_fits(action_delay: float, control_hz: int) -> bool:
+    """Whether an action_delay [s] is at most one control period (what the env accepts)."""
+    return action_delay * control_hz <= 1 + 1e-9
 
 # observe_spot: the offset from the start spot is clipped to +-this [m] in each axis, so that a robot that
 # has wandered far sees itself as far as this, and the normaliser's statistics stay those of a jump in place.
@@ -539,7 +549,7 @@ class RangerJumpEnv(gym.Env):
         self.obs_noise = float(obs_noise)
         self.push_force = float(push_force)
         self._push_every = max(1, int(round(push_interval * control_hz)))  # [steps]
-        self._push_steps = max(1, int(round(PUSH_SECONDS * control_hz)))
+        self._push_steps = push_steps(control_hz)
         self._push = None  # the force [N] (world x, y, z) of the push under way
         self._delay_substeps = int(round(action_delay * physics_hz))
         self._last_command = None  # (target, bound) of the last step, which a delayed action keeps for a while

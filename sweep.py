@@ -664,7 +664,7 @@ class RunResult:
     stable: bool | None  # the last jump test is a stable jump in place (None: not logged)
     robust: str  # "passes", "fails", "no jump to test", "not tested"
     minutes: float  # training wall time
-    landed: dict[str, tuple[int, int]]  # perturbation condition -> (tests without a fall, tests), current report
+    no_fall: dict[str, tuple[int, int]]  # perturbation condition -> (tests without a fall, tests), current report
 
     @property
     def jumps_stably(self) -> bool | None:
@@ -673,7 +673,7 @@ class RunResult:
         return None if self.stable is None else self.stable and self.robust == "passes"
 
 
-def perturbed_landings(run_dir: Path) -> dict[str, tuple[int, int]]:
+def perturbed_no_falls(run_dir: Path) -> dict[str, tuple[int, int]]:
     """(tests without a fall, tests) per perturbation condition (pushes, latency) of the run's current
     robustness report; empty for a report made before the report had them, or no current report."""
     import evaluate
@@ -709,7 +709,7 @@ def read_results(out_dir: Path) -> dict[str, list[RunResult]]:
         by_experiment.setdefault(experiment, []).append(RunResult(
             run.folder.name, int(seed), bool(total) and done >= total, done, last["max_jump_height"],
             float(np.nanmax(heights)), last["fell"] > 0, stable, robust,
-            plot_results.training_seconds(run.train) / 60, perturbed_landings(run.folder)))  # fmt: skip
+            plot_results.training_seconds(run.train) / 60, perturbed_no_falls(run.folder)))  # fmt: skip
     return {e: sorted(by_experiment[e], key=lambda r: r.seed) for e in EXPERIMENTS if e in by_experiment}
 
 
@@ -778,9 +778,9 @@ def count_of(flags: list[bool]) -> str:
     return f"{sum(flags)} of {len(flags)}" if flags else "-"
 
 
-def landed_text(runs: list[RunResult], condition: str) -> str:
+def no_fall_text(runs: list[RunResult], condition: str) -> str:
     """Jump tests that did not fall under `condition`, over the finished runs whose report has it."""
-    counts = [r.landed[condition] for r in runs if condition in r.landed]
+    counts = [r.no_fall[condition] for r in runs if condition in r.no_fall]
     if not counts:
         return "-"
     runs_text = f"{len(counts)} run" + ("s" if len(counts) > 1 else "")
@@ -812,7 +812,7 @@ def summary_markdown(out_dir: Path) -> str:
             f"| {e} | {count} | {mean_std([r.final for r in done])} | {mean_std([r.best for r in done])} | "
             f"{count_of([r.fell for r in done])} | {count_of(stable)} | "
             f"{count_of([r.robust == 'passes' for r in tested])} | {count_of(both)} | "
-            + "".join(f"{landed_text(done, p)} | " for p in perturbations)
+            + "".join(f"{no_fall_text(done, p)} | " for p in perturbations)
             + f"{mean_std([r.minutes for r in done], ' min', '.0f')} | "
             f"{plot_results.PAPER_RESULTS.get((legs, t_e, t_a), '-')} |"
         )
@@ -852,8 +852,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    try:
-        sys.exit(main())
-    except BrokenPipeError:  # the reader went away (`| head`): not an error of ours, and no traceback
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        sys.exit(1)
+    if hasattr(signal, "SIGPIPE"):  # a reader that goes away (`| head`) ends this quietly, as any Unix tool
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)
+    sys.exit(main())

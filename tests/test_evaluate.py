@@ -14,6 +14,7 @@ sys.path.insert(0, str(ROOT))
 
 import evaluate  # noqa: E402
 import ppo_jump  # noqa: E402
+import ranger_env  # noqa: E402
 
 H, W = 24, 32
 
@@ -194,8 +195,10 @@ def test_the_report_pushes_and_delays_on_top_of_the_trained_robot() -> None:
                   "control_hz": 50}  # fmt: skip
     conds = evaluate.conditions(env_config)
     assert set(evaluate.PERTURBATIONS) <= set(conds) and set(evaluate.FINER_SOLVES) <= set(conds)
-    pushes = [conds[name] for name in evaluate.PERTURBATIONS if name.startswith("pushes")]
-    assert [p["push_force"] * evaluate.PUSH_SECONDS for p in pushes] == pytest.approx(evaluate.PUSH_IMPULSES)
+    for hz in (50, 25):  # at 25 Hz a push lasts 2 steps (0.08 s), not 0.1 s: the force keeps the impulse
+        pushes = [evaluate.conditions({**env_config, "control_hz": hz})[n] for n in evaluate.PUSH_CONDITIONS]
+        impulses = [p["push_force"] * ranger_env.push_steps(hz) / hz for p in pushes]
+        assert impulses == pytest.approx(evaluate.PUSH_IMPULSES)
     assert conds["latency +10 ms"] == {"action_delay": pytest.approx(0.010)}
     # a robot trained with 5 ms of latency is tested with 15 ms; one with 15 ms has no room in a 20-ms period
     assert evaluate.conditions({**env_config, "action_delay": 0.005})["latency +10 ms"]["action_delay"] == \

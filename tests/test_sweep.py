@@ -51,22 +51,26 @@ def result(name: str, seed: int, final: float, stable: bool | None = None, finis
     return sweep.RunResult(f"{name}_s{seed}", seed, finished, 100, final, final, False, stable, "passes", 1.0, {})
 
 
-def test_a_reader_that_goes_away_is_no_traceback():
-    """`python sweep.py summary DIR | head -1`: the pipe closes before the table is written."""
-    proc = subprocess.Popen([sys.executable, str(ROOT / "sweep.py"), "summary", str(ROOT / "results" / "grid")],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT, text=True)  # fmt: skip
+@pytest.mark.skipif(not hasattr(signal, "SIGPIPE"), reason="no SIGPIPE on this platform")
+@pytest.mark.parametrize("script, args", [("sweep.py", ["summary", "results/grid"]),
+                                          ("plot_results.py", ["table", "results"])])  # fmt: skip
+def test_a_reader_that_goes_away_is_no_traceback(script, args):
+    """`python sweep.py summary DIR | head -1`: the pipe closes before the table is written (buffered or not)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    proc = subprocess.Popen([sys.executable, str(ROOT / script), *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, cwd=ROOT, text=True, env=env)  # fmt: skip
     proc.stdout.close()  # before the child has even imported its modules
     err = proc.stderr.read()
-    assert proc.wait(timeout=120) == 1 and "Traceback" not in err, err
+    assert proc.wait(timeout=120) == -signal.SIGPIPE and "Traceback" not in err and "Broken pipe" not in err, err
 
 
-def test_perturbed_landings_are_summed_over_the_runs_whose_report_has_them():
+def test_perturbed_no_falls_are_summed_over_the_runs_whose_report_has_them():
     runs = [result("2leg_te100_ta50", s, 0.4) for s in (1, 2, 3)]
-    runs[0].landed = {"latency +10 ms": (4, 5)}
-    runs[1].landed = {"latency +10 ms": (1, 5)}  # run 3: a report from before it had the condition
-    assert sweep.landed_text(runs, "latency +10 ms") == "5 of 10 (2 runs)"
-    assert sweep.landed_text(runs[:1], "latency +10 ms") == "4 of 5 (1 run)"
-    assert sweep.landed_text(runs, "pushes 1 N·s every 3 s") == "-"
+    runs[0].no_fall = {"latency +10 ms": (4, 5)}
+    runs[1].no_fall = {"latency +10 ms": (1, 5)}  # run 3: a report from before it had the condition
+    assert sweep.no_fall_text(runs, "latency +10 ms") == "5 of 10 (2 runs)"
+    assert sweep.no_fall_text(runs[:1], "latency +10 ms") == "4 of 5 (1 run)"
+    assert sweep.no_fall_text(runs, "pushes 1 N·s every 3 s") == "-"
 
 
 def test_claim_verdicts_need_every_seed_on_one_side():

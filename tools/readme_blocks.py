@@ -17,6 +17,7 @@ repository root:
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import shlex
 import subprocess
@@ -28,22 +29,30 @@ OPEN = re.compile(r"^<!-- (?P<name>[a-z][a-z0-9_-]*): (?P<command>python [^\n]*?
 
 
 def blocks(text: str) -> list[tuple[str, str, int, int]]:
-    """(name, command, start, end) of each block's body: text[start:end] lies between its two comments."""
-    found = []
+    """(name, command, start, end) of each block's body: text[start:end] lies between its two comments.
+    Every opening comment needs its closing one after it, names are unique, blocks do not nest."""
+    found, last = [], 0
     for match in OPEN.finditer(text):
         name, command = match["name"], match["command"]
         close = f"<!-- end of {name} -->"
         end = text.find(close, match.end())
         if end < 0:
             raise SystemExit(f"README.md: block {name!r} has no closing '{close}' line")
+        if match.start() < last or any(name == f[0] for f in found):
+            raise SystemExit(f"README.md: block {name!r} is inside another block or is named twice")
         found.append((name, command, match.end() + 1, end))
+        last = end + len(close)
+    closes = re.findall(r"<!-- end of ([^ ]+) -->", text)
+    if sorted(closes) != sorted(f[0] for f in found):
+        raise SystemExit(f"README.md: closing comments {closes} do not match the blocks {[f[0] for f in found]}")
     return found
 
 
 def render(command: str, old_body: str) -> str:
     argv = shlex.split(command)
     argv[0] = sys.executable
-    done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True)
+    env = {**os.environ, "PYTHONIOENCODING": "utf-8"}  # the tables hold "→" and "±" on any platform
+    done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, encoding="utf-8", env=env)
     if done.returncode != 0:
         raise SystemExit(f"`{command}` failed (exit {done.returncode}): {done.stderr.strip().splitlines()[-1:]}")
     out = done.stdout.rstrip("\n") + "\n"
@@ -55,7 +64,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true", help="only report stale blocks (exit 1 if any)")
     parser.add_argument("--readme", type=Path, default=ROOT / "README.md")
     args = parser.parse_args(argv)
-    text = args.readme.read_text()
+    text = args.readme.read_text(encoding="utf-8")
+    if not blocks(text):
+        print(f"{args.readme}: no generated blocks found ('<!-- name: python ... -->' ... '<!-- end of name -->')")
+        return 1
     stale, pieces, last = [], [], 0
     for name, command, start, end in blocks(text):
         new = render(command, text[start:end])
@@ -70,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
             return 1
         print("every README block matches its command")
         return 0
-    args.readme.write_text("".join(pieces))
+    args.readme.write_text("".join(pieces), encoding="utf-8")
     print(f"rewrote {len(stale)} block(s): {', '.join(stale) or '-'}")
     return 0
 
