@@ -64,3 +64,28 @@ def test_generated_blocks_are_what_their_commands_print(tmp_path):
     done = subprocess.run([sys.executable, "tools/readme_blocks.py", "--check"], cwd=tmp_path / "head",
                           capture_output=True, text=True)  # fmt: skip
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_staged_blocks_are_made_from_the_index_and_unstaged_edits_are_kept(tmp_path):
+    import shutil
+    import subprocess
+
+    def git(*args):
+        return subprocess.run(["git", "-c", "user.email=t@t", "-c", "user.name=t", *args], cwd=tmp_path, check=True,
+                              capture_output=True, text=True)  # fmt: skip
+
+    (tmp_path / "tools").mkdir()
+    shutil.copy(ROOT / "tools" / "readme_blocks.py", tmp_path / "tools")
+    (tmp_path / "n.txt").write_text("1")
+    readme = "intro\n<!-- n: python -c \"print(open('n.txt').read())\" -->\nold\n<!-- end of n -->\n"
+    (tmp_path / "README.md").write_text(readme)
+    git("init", "-q")
+    git("add", ".")
+    (tmp_path / "n.txt").write_text("2")  # a run writing after the files were staged
+    tool = [sys.executable, "tools/readme_blocks.py", "--staged"]
+    assert subprocess.run(tool, cwd=tmp_path, capture_output=True).returncode == 0
+    assert (tmp_path / "README.md").read_text() == readme.replace("old", "1")  # the staged n.txt, not the new one
+    (tmp_path / "README.md").write_text("edited, not staged\n" + readme)
+    refused = subprocess.run(tool, cwd=tmp_path, capture_output=True, text=True)
+    assert refused.returncode == 2 and "not staged" in refused.stdout
+    assert (tmp_path / "README.md").read_text().startswith("edited, not staged")

@@ -12,6 +12,8 @@ repository root:
 
     python tools/readme_blocks.py            # rewrite every block from its command
     python tools/readme_blocks.py --check    # exit 1 and name the stale blocks, change nothing
+    git add results README.md && python tools/readme_blocks.py --staged && git add README.md
+                                             # the blocks of what is about to be committed
 """
 
 from __future__ import annotations
@@ -48,11 +50,11 @@ def blocks(text: str) -> list[tuple[str, str, int, int]]:
     return found
 
 
-def render(command: str, old_body: str) -> str:
+def render(command: str, old_body: str, cwd: Path = ROOT) -> str:
     argv = shlex.split(command)
     argv[0] = sys.executable
     env = {**os.environ, "PYTHONIOENCODING": "utf-8"}  # the tables hold "→" and "±" on any platform
-    done = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, encoding="utf-8", env=env)
+    done = subprocess.run(argv, cwd=cwd, capture_output=True, text=True, encoding="utf-8", env=env)
     if done.returncode != 0:
         raise SystemExit(f"`{command}` failed (exit {done.returncode}): {done.stderr.strip().splitlines()[-1:]}")
     out = done.stdout.rstrip("\n") + "\n"
@@ -63,26 +65,49 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--check", action="store_true", help="only report stale blocks (exit 1 if any)")
     parser.add_argument("--readme", type=Path, default=ROOT / "README.md")
+    parser.add_argument("--staged", action="store_true",
+                        help="run the commands on what `git add` has staged (README.md included), not on the working "
+                             "tree: the blocks then match the commit about to be made, whatever runs write meanwhile")
     args = parser.parse_args(argv)
-    text = args.readme.read_text(encoding="utf-8")
+    if args.staged:
+        import tarfile
+        import tempfile
+
+        if subprocess.run(["git", "diff", "--quiet", "--", str(args.readme)], cwd=ROOT).returncode != 0:
+            print(f"{args.readme} has edits that are not staged, which --staged would overwrite: `git add` it first")
+            return 2
+
+        with tempfile.TemporaryDirectory() as tmp:
+            tree = subprocess.run(["git", "write-tree"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+            tar_path = Path(tmp) / "staged.tar"
+            subprocess.run(["git", "archive", "-o", str(tar_path), tree.strip()], cwd=ROOT, check=True)
+            with tarfile.open(tar_path) as tar:
+                tar.extractall(Path(tmp) / "tree", filter="data")
+            return update(Path(tmp) / "tree" / "README.md", Path(tmp) / "tree", args.check, write_to=args.readme)
+    return update(args.readme, ROOT, args.check)
+
+
+def update(readme: Path, cwd: Path, check: bool, write_to: Path | None = None) -> int:
+    """Check or rewrite the blocks of `readme`, each command run in `cwd`; the result goes to `write_to`."""
+    text = readme.read_text(encoding="utf-8")
     if not blocks(text):
-        print(f"{args.readme}: no generated blocks found ('<!-- name: python ... -->' ... '<!-- end of name -->')")
+        print(f"{readme}: no generated blocks found ('<!-- name: python ... -->' ... '<!-- end of name -->')")
         return 1
     stale, pieces, last = [], [], 0
     for name, command, start, end in blocks(text):
-        new = render(command, text[start:end])
+        new = render(command, text[start:end], cwd)
         if new != text[start:end]:
             stale.append(name)
         pieces += [text[last:start], new]
         last = end
     pieces.append(text[last:])
-    if args.check:
+    if check:
         if stale:
             print(f"stale README blocks: {', '.join(stale)} (run `python tools/readme_blocks.py`)")
             return 1
         print("every README block matches its command")
         return 0
-    args.readme.write_text("".join(pieces), encoding="utf-8")
+    (write_to or readme).write_text("".join(pieces), encoding="utf-8")
     print(f"rewrote {len(stale)} block(s): {', '.join(stale) or '-'}")
     return 0
 
