@@ -43,26 +43,22 @@ def test_every_flag_is_experiment_learning_or_run_only():
     assert {f.name for f in fields(ppo_jump.Args)} == experiment | learning | run_only
 
 
-def test_generated_blocks_are_what_their_commands_print(tmp_path):
+def test_generated_blocks_are_what_their_commands_print():
     """The README's tables of results (run table, grid status and summary, bounds) are regenerated, not typed:
     checked on the committed tree (`git archive HEAD`), so neither a run writing into results/ nor an ignored
     file (a launcher's job list, a live run's lock) changes the answer."""
     import subprocess
-    import tarfile
 
     sys.path.insert(0, str(ROOT / "tools"))
     import readme_blocks
 
     names = [b[0] for b in readme_blocks.blocks((ROOT / "README.md").read_text(encoding="utf-8"))]
     assert names == ["table", "grid", "summary", "bounds"], names
-    archive = subprocess.run(["git", "archive", "--format=tar", "-o", str(tmp_path / "head.tar"), "HEAD"], cwd=ROOT,
-                             capture_output=True, text=True)  # fmt: skip
-    if archive.returncode != 0:
-        pytest.skip(f"not a git checkout ({archive.stderr.strip()}): the committed tree cannot be checked")
-    with tarfile.open(tmp_path / "head.tar") as tar:
-        tar.extractall(tmp_path / "head", filter="data")
-    done = subprocess.run([sys.executable, "tools/readme_blocks.py", "--check"], cwd=tmp_path / "head",
-                          capture_output=True, text=True)  # fmt: skip
+    if subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True).returncode != 0:
+        pytest.skip("not a git checkout: the committed tree cannot be checked")
+    with readme_blocks.snapshot("HEAD") as head:
+        done = subprocess.run([sys.executable, "tools/readme_blocks.py", "--check"], cwd=head, capture_output=True,
+                              text=True)  # fmt: skip
     assert done.returncode == 0, done.stdout + done.stderr
 
 

@@ -19,11 +19,14 @@ repository root:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
 import shlex
 import subprocess
 import sys
+import tarfile
+import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -61,6 +64,17 @@ def render(command: str, old_body: str, cwd: Path = ROOT) -> str:
     return f"```\n{out}```\n" if old_body.startswith("```") else out
 
 
+@contextlib.contextmanager
+def snapshot(tree_ish: str):
+    """A temporary folder holding the files of `tree_ish` ("HEAD", or a tree id such as `git write-tree`'s)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        tar_path = Path(tmp) / "tree.tar"
+        subprocess.run(["git", "archive", "-o", str(tar_path), tree_ish], cwd=ROOT, check=True, capture_output=True)
+        with tarfile.open(tar_path) as tar:
+            tar.extractall(Path(tmp) / "tree", filter="data")
+        yield Path(tmp) / "tree"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--check", action="store_true", help="only report stale blocks (exit 1 if any)")
@@ -69,32 +83,26 @@ def main(argv: list[str] | None = None) -> int:
                         help="run the commands on what `git add` has staged (README.md included), not on the working "
                              "tree: the blocks then match the commit about to be made, whatever runs write meanwhile")
     args = parser.parse_args(argv)
-    if args.staged:
-        import tarfile
-        import tempfile
-
-        if subprocess.run(["git", "diff", "--quiet", "--", str(args.readme)], cwd=ROOT).returncode != 0:
-            print(f"{args.readme} has edits that are not staged, which --staged would overwrite: `git add` it first")
-            return 2
-
-        with tempfile.TemporaryDirectory() as tmp:
-            tree = subprocess.run(["git", "write-tree"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
-            tar_path = Path(tmp) / "staged.tar"
-            subprocess.run(["git", "archive", "-o", str(tar_path), tree.strip()], cwd=ROOT, check=True)
-            with tarfile.open(tar_path) as tar:
-                tar.extractall(Path(tmp) / "tree", filter="data")
-            return update(Path(tmp) / "tree" / "README.md", Path(tmp) / "tree", args.check, write_to=args.readme)
-    return update(args.readme, ROOT, args.check)
+    if not args.staged:
+        return update(args.readme, ROOT, args.check)
+    if subprocess.run(["git", "diff", "--quiet", "--", str(args.readme)], cwd=ROOT).returncode != 0:
+        print(f"{args.readme} has edits that are not staged, which --staged would overwrite: `git add` it first")
+        return 2
+    tree = subprocess.run(["git", "write-tree"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
+    with snapshot(tree) as folder:
+        staged_readme = folder / args.readme.resolve().relative_to(ROOT)
+        return update(staged_readme, folder, args.check, write_to=args.readme)
 
 
 def update(readme: Path, cwd: Path, check: bool, write_to: Path | None = None) -> int:
     """Check or rewrite the blocks of `readme`, each command run in `cwd`; the result goes to `write_to`."""
     text = readme.read_text(encoding="utf-8")
-    if not blocks(text):
+    found = blocks(text)
+    if not found:
         print(f"{readme}: no generated blocks found ('<!-- name: python ... -->' ... '<!-- end of name -->')")
         return 1
     stale, pieces, last = [], [], 0
-    for name, command, start, end in blocks(text):
+    for name, command, start, end in found:
         new = render(command, text[start:end], cwd)
         if new != text[start:end]:
             stale.append(name)
