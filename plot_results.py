@@ -22,7 +22,8 @@ Output, PNG and PDF each:
 Seeds: runs sharing (legs, T_E, T_A, stage-1 steps) form one experiment, drawn as the mean over
 seeds with a shaded band (min-max by default, `--band std` for mean +- 1 sample std). Seeds whose
 checkpoint steps differ are linearly interpolated onto the union of their steps, restricted to the
-range every seed covers, so each point averages all n seeds and nothing is extrapolated.
+range every seed covers, so each point averages all n seeds and nothing is extrapolated; a seed
+that goes on past the shortest one is drawn on alone there, dashed.
 
 The table subcommand prints one row per run: its command (and each resume that changed a flag
 other than where or how fast it runs), seed, steps, training wall time, the
@@ -339,6 +340,9 @@ def group_runs(runs: Iterable[Run]) -> dict[Experiment, list[Run]]:
     return dict(sorted(groups.items(), key=lambda item: (item[0].legs, item[0].sort_key())))
 
 
+Curve = tuple[np.ndarray, np.ndarray]  # (steps, values)
+
+
 @dataclass
 class SeedBand:
     """Mean over seeds with a band, on a step grid every seed covers."""
@@ -351,9 +355,7 @@ class SeedBand:
     cut_at: float | None  # last common step when some seed goes on beyond it, else None
 
 
-def aggregate_seeds(
-    curves: Sequence[tuple[np.ndarray, np.ndarray]], band: Literal["minmax", "std"] = "minmax"
-) -> SeedBand | None:
+def aggregate_seeds(curves: Sequence[Curve], band: Literal["minmax", "std"] = "minmax") -> SeedBand | None:
     """Mean and band of several (steps, values) curves; None when they share no step range.
 
     NaN points are dropped; a repeated step (a resumed run) keeps its last value. Each curve is
@@ -384,6 +386,21 @@ def aggregate_seeds(
         low, high = mean - std, mean + std
     longest = max(steps[-1] for steps, _ in cleaned)
     return SeedBand(grid, mean, low, high, len(cleaned), stop if longest > stop else None)
+
+
+def seeds_beyond(curves: Sequence[Curve], cut_at: float) -> list[Curve]:
+    """The part of each (steps, values) curve past `cut_at`, where the mean of all seeds ends, from its last
+    point at or before `cut_at` so that the line starts on the band; NaN points dropped, curves that end
+    by `cut_at` left out."""
+    parts = []
+    for steps, values in curves:
+        steps, values = np.asarray(steps, dtype=float), np.asarray(values, dtype=float)
+        ok = np.isfinite(steps) & np.isfinite(values)
+        steps, values = steps[ok], values[ok]
+        if len(steps) and steps[-1] > cut_at:
+            first = max(int(np.searchsorted(steps, cut_at, side="right")) - 1, 0)
+            parts.append((steps[first:], values[first:]))
+    return parts
 
 
 def moving_average(values: np.ndarray, window: int) -> np.ndarray:
@@ -452,15 +469,20 @@ def draw_experiment(
         if sum(np.isfinite(heights).any() for _, heights in curves) > 1:
             note(f"skipping {experiment.label}, {experiment.legs} leg(s): its seeds' eval steps do not overlap")
         return False
-    if agg.cut_at is not None:
-        note(
-            f"note: {experiment.label}, {experiment.legs} leg(s) cut at {agg.cut_at / 1e6:.3g}M "
-            "steps, where its shortest seed ends"
-        )
     x = agg.steps / 1e6
     ax.plot(x, agg.mean, marker="o", markersize=4, color=color, label=labelled_n(experiment.label, agg.n))
     if agg.n > 1:
         ax.fill_between(x, agg.low, agg.high, color=color, alpha=0.2, linewidth=0)
+    if agg.cut_at is not None:  # the longer seeds go on alone, thin and dashed, not averaged
+        note(
+            f"note: {experiment.label}, {experiment.legs} leg(s): mean and band end at {agg.cut_at / 1e6:.3g}M "
+            "steps, where its shortest seed ends; the longer seeds go on alone (dashed)"
+        )
+        for steps, heights in seeds_beyond(curves, agg.cut_at):
+            first = not getattr(ax, "_beyond_legend", False)
+            ax.plot(steps / 1e6, heights, "--", color=color, linewidth=1.2, alpha=0.8,
+                    label="one seed, past the shortest" if first else "_nolegend_")  # fmt: skip
+            ax._beyond_legend = True
     for run in runs:  # a height is not a jump that lands: mark each test that ended in a fall
         if run.eval and "fell" in run.eval:
             fell = column(run.eval, "fell") > 0

@@ -349,6 +349,31 @@ def test_aggregate_skips_nan_and_repeated_steps() -> None:
     assert pr.aggregate_seeds([([0, 1], [1.0, 2.0]), ([5, 6], [1.0, 2.0])]) is None
 
 
+def test_seeds_past_the_shortest_go_on_alone() -> None:
+    a = (np.array([0, 10, 20, 30]), np.array([0.0, 1.0, np.nan, 3.0]))
+    b = (np.array([0, 15, 25]), np.array([0.0, 3.0, 5.0]))
+    band = pr.aggregate_seeds([a, b])
+    parts = pr.seeds_beyond([a, b], band.cut_at)
+    assert len(parts) == 1  # b ends at the cut
+    steps, values = parts[0]
+    np.testing.assert_array_equal(steps, [10, 30])  # from a's last point before 25 (20 is NaN)
+    np.testing.assert_array_equal(values, [1.0, 3.0])
+    assert pr.seeds_beyond([a, b], 30) == []
+
+
+def test_fig6_draws_the_longer_seed_past_the_shortest(tmp_path: Path) -> None:
+    write_run(tmp_path / "s1", t_a=100.0, seed=1)
+    write_run(tmp_path / "s2", t_a=100.0, seed=2, total=15 * M, iterations=20)  # stopped halfway
+    runs = pr.load_runs(tmp_path)
+    ((experiment, group),) = pr.group_runs(runs).items()
+    fig, ax = pr.new_figure((400, 300), 100)
+    assert pr.draw_experiment(ax, experiment, group, "C0", "minmax")
+    dashed = [line for line in ax.get_lines() if line.get_linestyle() == "--"]
+    assert len(dashed) == 1 and dashed[0].get_label() == "one seed, past the shortest"
+    longest = max(run.eval["global_step"][-1] for run in group)
+    assert dashed[0].get_xdata()[-1] == longest / 1e6
+
+
 def test_moving_average_skips_nan() -> None:
     smooth = pr.moving_average(np.array([1.0, np.nan, 3.0, 5.0]), 3)
     np.testing.assert_allclose(smooth, [1.0, 2.0, 4.0, 4.0])
