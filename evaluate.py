@@ -13,9 +13,10 @@ replays in the env it was trained in. One rollout loop (`rollout`) and one defin
 flight (`find_flights`) serve them all; ppo_jump.py's `--jump-test` calls the same functions.
 
 A learned jump counts only if it is not an artefact of the solver: in the robustness report,
-from reset seeds 0-4 it must keep jumping without a fall, and within 10 % of its height at the
-trained settings, when the same physics is solved at twice the physics rate and with five
-times the solver iterations. The other conditions (friction, link masses, motor strength,
+its replays from reset seeds 0-4 at the trained settings must not fall and must make a flight
+(one of them at least), and when the same physics is solved at twice the physics rate and with
+five times the solver iterations, no replay may fall and each must reach within 10 % of the
+max jump height of the nominal replay from its seed. The other conditions (friction, link masses, motor strength,
 sensor noise) are reported, not required.
 """
 

@@ -5,7 +5,7 @@ rollout, GAE, clipped-surrogate epochs, logs, checkpoints and the paper's 30-sec
 
     python ppo_jump.py --legs 1 --t-e 100 --t-a 50     # 10M steps at 100 N·m, then 20M at 50 N·m
     python ppo_jump.py --legs 1 --t-a 100              # plain training at 100 N·m
-    python ppo_jump.py --jump-test runs/RUN/checkpoints/ckpt_030000000.pt --gui
+    python ppo_jump.py --jump-test runs/RUN/checkpoints/ckpt_030003200.pt --gui
 
 The paper is "Recovery from Injury: Learning Bipedal Jumping Skills with a Motor Output Torque
 Limit Curriculum"; eq. (n) below refers to it.
@@ -32,6 +32,7 @@ try:
     import fcntl  # Linux and macOS: the run folder's lock
 except ImportError:  # Windows: no lock
     fcntl = None
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -186,7 +187,7 @@ class Args:
     """with --jump-test: save the test as a GIF at this path"""
     robustness: bool = False
     """with --jump-test: the robustness report (finer solves, friction, masses, motor strength, sensor noise,
-    reset seeds 0-4) written into the checkpoint's run folder as robustness.md and robustness.json"""
+    pushes, latency; reset seeds 0-4) written into the checkpoint's run folder as robustness.md and .json"""
     test_seeds: int = 0
     """with --jump-test: repeat the test from reset seeds 0 .. N-1 and print how many fell (how
     reliable the policy is); 0: one test from the run's seed, as in eval.csv"""
@@ -250,7 +251,8 @@ def cpu_setup(args: Args) -> str:
     """Fill in --cpus, --num-workers and --update-threads that were left to detect; say what was chosen."""
     why = "--cpus"
     if args.cpus == 0:
-        cores = int(os.environ.get("SLURM_CPUS_PER_TASK", 0)) or len(os.sched_getaffinity(0))
+        affinity = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()  # Linux: ours
+        cores = int(os.environ.get("SLURM_CPUS_PER_TASK", 0)) or affinity or 1
         others = other_live_runs()
         args.cpus = max(1, cores // (others + 1))
         why = f"{cores} core(s)" + (f" shared with {others} other run(s)" if others else "")
@@ -268,7 +270,8 @@ def torque_limit_at(global_step: int, args: Args) -> tuple[int, float]:
 
     Stage 1 trains with the enlarged limit T_E for the first `curriculum_steps` steps; from then on,
     stage 2, the same policy runs on the real motors' T_A: its torque-limit outputs, shares of T_max
-    by eq. (8), now map onto (-T_A, T_A). Plain training is stage 1 at T_A throughout.
+    by eq. (7), now bound each torque to +-share x T_A (eq. (8)). Plain training is stage 1 at T_A
+    throughout.
     """
     if args.curriculum and global_step >= args.curriculum_steps:
         return 2, args.t_a
@@ -471,7 +474,7 @@ def check_args(args: Args) -> dict[str, Any]:
                          f"got {args.symmetric_policy!r}")  # fmt: skip
     if args.symmetric_policy in ("on", True) and args.legs != 2:
         raise UsageError("--symmetric-policy on needs two legs (--legs 2): the one-legged robot has no mirror image")
-    if args.init_from is not None and not Path(args.init_from).is_file():
+    if args.init_from is not None and not args.resume and not Path(args.init_from).is_file():  # a resume never reads it
         raise UsageError(f"--init-from: checkpoint {args.init_from} does not exist")
     if (args.num_envs * args.num_steps) % args.num_minibatches:
         raise UsageError(
@@ -555,9 +558,26 @@ SETTINGS_BEFORE_THEY_EXISTED = {"anneal_lr_to": 0.0, "exploration": "independent
                                 "init_from": None, "symmetric_policy": False}
 
 
-def resume_settings(args: Args, saved: dict[str, Any], global_step: int | None = None) -> None:
+def flags_given(argv: Sequence[str]) -> frozenset[str]:
+    """The Args fields a command line names (`--t-a 50`, `--t-a=50`, `--no-anneal-lr`): a resume refuses a flag
+    given with another value than the run's even where that value is the default."""
+    names = {f.name for f in fields(Args)}
+    given = set()
+    for token in argv:
+        if token == "--":
+            break
+        name = token[2:].split("=", 1)[0].replace("-", "_") if token.startswith("--") else ""
+        name = name[3:] if name not in names and name.startswith("no_") else name
+        if name in names:
+            given.add(name)
+    return frozenset(given)
+
+
+def resume_settings(args: Args, saved: dict[str, Any], global_step: int | None = None,
+                    given_flags: frozenset[str] | None = None) -> None:  # fmt: skip
     """Set every training setting of `args` to the saved run's; refuse a flag given with another value (but a
-    longer run, and a reward switch moved or changed before it has happened, at `global_step`)."""
+    longer run, and a reward switch moved or changed before it has happened, at `global_step`). `given_flags`:
+    the flags the command line named (`flags_given`); None: those whose value is not the default."""
     defaults = Args()
     if "reward_switch_steps" not in saved and "curriculum_steps" in saved:  # made before the flag: it switched
         saved["reward_switch_steps"] = saved["curriculum_steps"]  # the reward with the torque limit
@@ -579,7 +599,11 @@ def resume_settings(args: Args, saved: dict[str, Any], global_step: int | None =
             default = getattr(defaults, f.name)
         if f.name == "symmetric_policy" and given in ("on", "off"):  # saved as a bool
             given = given == "on"
-        if f.name == "total_timesteps" and given != default and given > old:  # a longer run: allowed, recorded
+        if given_flags is None or (given == default and default in (None, "auto", {})):  # "resolve it": the run's
+            named = given != default
+        else:
+            named = f.name in given_flags
+        if f.name == "total_timesteps" and named and given > old:  # a longer run: allowed, recorded
             print(f"extending the run from {old:,} to {given:,} steps; the learning-rate schedule is stretched over "
                   "the new length from here on (recorded in config.json)", flush=True)  # fmt: skip
             saved.setdefault("extended", []).append({"from": old, "to": given})
@@ -598,7 +622,7 @@ def resume_settings(args: Args, saved: dict[str, Any], global_step: int | None =
             saved.setdefault("rescheduled", []).append({"at_step": global_step, "from": old, "to": given})
             saved["reward_switch_steps"] = given
             continue
-        if given != default and given != old:
+        if named and given != old:
             flag = "--" + f.name.replace("_", "-")
             raise UsageError(f"--resume: {flag} is {given} but the run was made with {old}; a run continues with "
                              "its own settings (leave the flag out, or start a new run with --run-name)")  # fmt: skip
@@ -1344,27 +1368,30 @@ TIMED_PHASES = ("trainer, rollout", "waiting for envs", "sending steps", "policy
                 "values and log-probs", "rewards and GAE", "PPO update", "logs and checkpoints")  # fmt: skip
 
 
-def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = None) -> Path:
+def train(args: Args, make_env=RangerJumpEnv, timers: dict[str, float] | None = None,
+          given_flags: frozenset[str] | None = None) -> Path:  # fmt: skip
     """Run PPO; `make_env` (RangerJumpEnv's signature) lets the tests train on a task whose answer is known.
     `timers`, if given, is filled with the trainer's seconds per phase (TIMED_PHASES) and, under
-    "env stepping", each stepping process's busy seconds (benchmark.py prints them)."""
+    "env stepping", each stepping process's busy seconds (benchmark.py prints them). `given_flags`: the
+    flags the command line named (`flags_given`), which a resume checks against the run's own."""
     check_args(args)
     args.run_name = args.run_name or args.default_run_name()
     run_dir = Path(args.results_dir) / args.run_name
     lock = lock_run_folder(run_dir)
     try:
-        return _train_locked(args, run_dir, make_env, timers)
+        return _train_locked(args, run_dir, make_env, timers, given_flags)
     finally:
         lock.close()
 
 
-def _train_locked(args: Args, run_dir: Path, make_env, timers: dict[str, float] | None) -> Path:
+def _train_locked(args: Args, run_dir: Path, make_env, timers: dict[str, float] | None,
+                  given_flags: frozenset[str] | None) -> Path:  # fmt: skip
     ckpt_dir = run_dir / "checkpoints"
     found = sorted(ckpt_dir.glob("ckpt_*.pt"))
     start_ckpt = None
     if args.resume and found:
         start_ckpt = load_checkpoint(found[-1])
-        resume_settings(args, start_ckpt["config"], start_ckpt["global_step"])
+        resume_settings(args, start_ckpt["config"], start_ckpt["global_step"], given_flags)
     elif found:
         raise UsageError(f"{run_dir} already holds a run: pass --resume to continue it or --run-name for a new one")
     elif any(p.name != ".lock" for p in run_dir.iterdir()):  # killed before its first checkpoint: nothing to keep
@@ -1776,7 +1803,10 @@ def jump_test_cli(args: Args) -> None:
     if args.robustness:
         if args.gui or args.gif or args.test_seeds:
             raise UsageError("--robustness goes without --gui, --gif and --test-seeds (it tests reset seeds 0-4)")
-        evaluate.run_robustness_command(evaluate.RobustnessArgs(Path(args.jump_test), seconds=args.eval_seconds))
+        try:
+            evaluate.run_robustness_command(evaluate.RobustnessArgs(Path(args.jump_test), seconds=args.eval_seconds))
+        except evaluate.UsageError as e:
+            raise UsageError(str(e)) from None
         return
     if args.test_seeds < 0 or (args.test_seeds and (args.gui or args.gif)):
         raise UsageError(f"--test-seeds must be >= 0 and goes without --gui and --gif, got {args.test_seeds}")
@@ -1794,7 +1824,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.jump_test:
             jump_test_cli(args)
         else:
-            train(args)
+            train(args, given_flags=flags_given(sys.argv[1:] if argv is None else argv))
     except UsageError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -205,6 +205,10 @@ def check_env_args(args: dict[str, Any]) -> None:
     if not delay_fits(args["action_delay"], args["control_hz"]):
         raise ValueError(f"action_delay ({args['action_delay']} s) must be at most one control period "
                          f"(1 / control_hz = {1 / args['control_hz']:g} s)")  # fmt: skip
+    hz = args["control_hz"]
+    if args["push_force"] > 0 and push_interval_steps(args["push_interval"], hz) <= push_steps(hz):
+        raise ValueError(f"push_interval ({args['push_interval']:g} s) must be longer than one push "
+                         f"({PUSH_SECONDS:g} s at control_hz): each push ends before the next begins")  # fmt: skip
     if args["reset_yaw"] > 0 and args["legs"] != 2:
         raise ValueError(f"reset_yaw ({args['reset_yaw']}) needs legs=2: the planar robot cannot turn; use 0")
     if args["render_mode"] == "human" and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
@@ -242,6 +246,11 @@ PUSH_SECONDS = 0.1
 def push_steps(control_hz: int) -> int:
     """How many control steps a push lasts: PUSH_SECONDS, rounded to whole steps (at least one)."""
     return max(1, int(round(PUSH_SECONDS * control_hz)))
+
+
+def push_interval_steps(push_interval: float, control_hz: int) -> int:
+    """How many control steps lie between the starts of two pushes (at least one)."""
+    return max(1, int(round(push_interval * control_hz)))
 
 
 def delay_fits(action_delay: float, control_hz: int) -> bool:
@@ -367,8 +376,9 @@ class RangerJumpEnv(gym.Env):
       slower than `drift_max`: a steady drift, which the v_max gate lets through as long as each
       instant is slow enough. With `soft_gates`, the spot and drift gates do not withhold the
       height reward but scale it, by spot_radius / distance and drift_max / drift beyond them, so
-      that a robot far outside them is still paid more for drifting less (the penalty below
-      h_penalty is then always paid). With `soft_yaw`, the facing gate likewise scales it, by
+      that a robot far outside them is still paid more for drifting less (and they no longer
+      withhold the penalty below h_penalty, which the v_max gate and a hard yaw gate still do:
+      the whole height term is 0 while either is closed). With `soft_yaw`, the facing gate likewise scales it, by
       yaw_max / |theta_d| beyond yaw_max: a turned robot is paid more the more it turns back.
       (The paper writes K_h twice, in eqs. (4) and (9); we apply it once.)
     - `set_reward_args(**changes)` changes these constants (`REWARD_ARGS`), and the episode's time limit
@@ -450,7 +460,8 @@ class RangerJumpEnv(gym.Env):
     |            |     | from `self.np_random` at each push (two legs: any heading; one leg: forward or back); |
     |            |     | 0: no push (and no draw). 100 N on the 20-kg robot is a 10 N·s shove, 0.5 m/s. In a |
     |            |     | run's training env: training only (its jump tests are not pushed unless asked) |
-    | push_interval | 2.0 | time between pushes [s]; the first comes push_interval after the reset |
+    | push_interval | 2.0 | time between the starts of two pushes [s], longer than one push; the first |
+    |               |     | comes push_interval after the reset |
     | action_delay | 0.0 | a probe of latency [s], at most 1 / control_hz: a new action takes effect this long |
     |              |     | after the step starts (rounded to physics substeps); until then the PD controller |
     |              |     | tracks the last step's action (at an episode's first step, the new one at once) |
@@ -548,7 +559,7 @@ class RangerJumpEnv(gym.Env):
         self.motor_strength = float(motor_strength)
         self.obs_noise = float(obs_noise)
         self.push_force = float(push_force)
-        self._push_every = max(1, int(round(push_interval * control_hz)))  # [steps]
+        self._push_every = push_interval_steps(push_interval, control_hz)  # [steps]
         self._push_steps = push_steps(control_hz)
         self._push = None  # the force [N] (world x, y, z) of the push under way
         self._delay_substeps = int(round(action_delay * physics_hz))

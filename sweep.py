@@ -84,7 +84,7 @@ class RunSpec:
     save_every: int
     extra_args: tuple[str, ...] = ()
     robustness_seeds: int = 5  # the robustness report of the final checkpoint, from this many reset seeds; 0: none
-    curriculum_steps: int = 0  # steps at T_E (and where a two-legged run's reward tightens); 0: a third of the run
+    curriculum_steps: int = 0  # steps at T_E (two legs: the reward tightens a seventh of the rest later); 0: a third
 
     @property
     def name(self) -> str:
@@ -100,7 +100,7 @@ class RunSpec:
         cmd = [sys.executable, TRAINER.name, "--legs", str(legs), "--t-a", f"{t_a:g}"]  # run in REPO
         if t_e is not None:  # the paper's 10M + 20M, scaled: a third of the run at T_E
             cmd += ["--t-e", f"{t_e:g}"]
-        if t_e is not None or legs == 2:  # two legs without the curriculum too: their reward tightens at that step
+        if t_e is not None or legs == 2:  # two legs without the curriculum too: their reward tightens from it on
             cmd += ["--curriculum-steps", str(self.curriculum_steps or round(self.total_timesteps / 3))]
         cmd += ["--total-timesteps", str(self.total_timesteps), "--seed", str(self.seed),
                 "--results-dir", repo_relative(self.out_dir), "--run-name", self.name,
@@ -198,9 +198,10 @@ def resume_problem(spec: RunSpec) -> str | None:
         return None  # nothing to resume: the run starts afresh
     try:
         saved = json.loads((spec.run_dir / "config.json").read_text())
-        args = tyro.cli(ppo_jump.Args, args=spec.command(1)[2:])
+        argv = spec.command(1)[2:]
+        args = tyro.cli(ppo_jump.Args, args=argv)
         with contextlib.redirect_stdout(io.StringIO()):
-            ppo_jump.resume_settings(args, saved)
+            ppo_jump.resume_settings(args, saved, given_flags=ppo_jump.flags_given(argv))
     except ppo_jump.UsageError as e:
         return str(e)
     except (OSError, ValueError) as e:
@@ -376,7 +377,8 @@ class LaunchArgs:
     total_timesteps: int = 6_000_000
     """steps per run; a curriculum spends a third at T_E (the paper's 10M + 20M is 30000000)"""
     curriculum_steps: int = 0
-    """steps at T_E of a curriculum run (two legs: also where the reward tightens without one); 0: a third of
+    """steps at T_E of a curriculum run (two legs, with or without one: the reward tightens a seventh of the
+    remaining steps after it, 4M of 10M at 3M); 0: a third of
     --total-timesteps"""
     out_dir: Path = Path("runs/grid")
     """the grid's folder: one run folder per experiment and seed, the job records, submitit's logs"""

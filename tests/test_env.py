@@ -595,6 +595,7 @@ def test_reset_restores_the_same_start():
         ({"h_stimulus": "high"}, "h_stimulus must be None"),
         ({"push_force": -1.0}, "push_force must be a finite force >= 0"),
         ({"push_interval": 0.0}, "push_interval must be"),
+        ({"push_force": 10.0, "push_interval": 0.1}, r"push_interval \(0.1 s\) must be longer than one push"),
         ({"action_delay": 0.03}, r"action_delay \(0.03 s\) must be at most one control period"),
     ],
 )

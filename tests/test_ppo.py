@@ -480,6 +480,7 @@ def test_existing_run_is_not_overwritten(tmp_path):
         (["--env-kwargs", '{"k_hh": 1}'], "unknown argument"),
         (["--env-kwargs", "not json"], "must be a JSON object"),
         (["--jump-test", "/nonexistent/ckpt.pt"], "does not exist"),
+        (["--jump-test", "/nonexistent/ckpt.pt", "--robustness"], "does not exist"),
         (["--env-kwargs", '{"k_h": "abc"}'], "k_h must be a finite number"),
         (["--env-kwargs", '{"physics_hz": 333}'], "physics_hz (333) must be a positive multiple"),
         (["--env-kwargs", '{"legs": 2}'], "unknown argument"),
@@ -690,6 +691,33 @@ def test_resume_with_other_env_settings_is_refused(tmp_path):
     ppo_jump.train(args)
     r = run_cli("--results-dir", str(tmp_path), "--resume", "--env-kwargs", '{"friction": 0.8}')
     assert r.returncode == 2 and "--env-kwargs" in r.stderr and "friction" in r.stderr, r.stderr
+
+
+def test_a_resume_refuses_a_flag_named_at_its_default_and_extends_to_the_default_length(tmp_path):
+    run_dir = ppo_jump.train(tiny_args(tmp_path, t_a=100.0, total_timesteps=512, save_every=512))
+    saved = ppo_jump.load_checkpoint(run_dir / "checkpoints" / "ckpt_000000512.pt")["config"]
+    named = ppo_jump.flags_given(["--t-a", "50", "--resume", "--total-timesteps=30000000", "--no-anneal-lr", "--",
+                                  "--seed"])  # fmt: skip
+    assert named == {"t_a", "resume", "total_timesteps", "anneal_lr"}
+    with pytest.raises(ppo_jump.UsageError, match="--t-a is 50.0 but the run was made with 100.0"):  # 50: the default
+        ppo_jump.resume_settings(tiny_args(tmp_path, t_a=50.0, resume=True), dict(saved), 512, named)
+    args = tiny_args(tmp_path, resume=True, total_timesteps=30_000_000)  # the default length, named
+    ppo_jump.resume_settings(args, dict(saved), 512, frozenset({"resume", "total_timesteps"}))
+    assert args.t_a == 100.0 and args.total_timesteps == 30_000_000
+    args = tiny_args(tmp_path, resume=True, total_timesteps=30_000_000)  # left out: the run's own length
+    ppo_jump.resume_settings(args, dict(saved), 512, frozenset({"resume"}))
+    assert args.total_timesteps == 512
+
+
+def test_a_fine_tuned_run_resumes_after_its_source_checkpoint_is_gone(tmp_path):
+    import shutil
+
+    source = ppo_jump.train(tiny_args(tmp_path, run_name="source", total_timesteps=512, save_every=512))
+    tuned = ppo_jump.train(tiny_args(tmp_path, run_name="tuned", total_timesteps=512, save_every=512,
+                                     init_from=str(source / "checkpoints" / "ckpt_000000512.pt")))  # fmt: skip
+    shutil.rmtree(source)
+    ppo_jump.train(tiny_args(tmp_path, run_name="tuned", total_timesteps=1024, save_every=512, resume=True))
+    assert (tuned / "checkpoints" / "ckpt_000001024.pt").is_file()
 
 
 def test_robustness_report_is_written_into_the_run_folder(tmp_path):
