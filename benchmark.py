@@ -1,7 +1,8 @@
 """Speed of the environment and the trainer: prints numbers, asserts nothing.
 
-    python benchmark.py                 # everything, about 2 minutes on 2 cores
+    python benchmark.py                 # everything, a few minutes on 2 cores
     python benchmark.py --only env      # one env per robot, and where its step time goes
+    python benchmark.py --only env --env-kwargs '{"solver_iterations": 5}'  # ... with other env settings
     python benchmark.py --only throughput  # training vs the ceiling of two env processes, where time goes
     python benchmark.py --only openloop # how high the scripted open-loop jump goes (not a speed)
     python benchmark.py --only convergence  # scripted jumps at the defaults vs a 4 kHz, 100-iteration solve
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import json
 import math
 import multiprocessing as mp
 import os
@@ -42,6 +44,9 @@ class Args:
     """throughput: alternating rounds of ceiling and training (medians are reported)"""
     iterations: int = 9
     """throughput: PPO iterations of each training round (the first, with the start-up, is not counted)"""
+    env_kwargs: str = "{}"
+    """env: JSON object of RangerJumpEnv settings to measure instead of the defaults, e.g. the round-1 solve
+    '{"physics_hz": 500, "rotor_inertia": [0, 0, 0, 0]}' or '{"solver_iterations": 5}'"""
 
 
 def scripted_actions(env: RangerJumpEnv, mode: str, k: int) -> np.ndarray:
@@ -51,8 +56,8 @@ def scripted_actions(env: RangerJumpEnv, mode: str, k: int) -> np.ndarray:
     return scripted_jump(env, (k % 80) * env.control_dt)
 
 
-def bench_env(legs: int, mode: str, seconds: float) -> dict[str, float]:
-    env = RangerJumpEnv(legs=legs, torque_limit=100.0)
+def bench_env(legs: int, mode: str, seconds: float, env_kwargs: dict | None = None) -> dict[str, float]:
+    env = RangerJumpEnv(legs=legs, torque_limit=100.0, **(env_kwargs or {}))
     env.reset(seed=0)
     steps, falls, start = 0, 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
@@ -265,6 +270,14 @@ def check(args: Args) -> str | None:
         return f"--rounds must be >= 1, got {args.rounds}"
     if args.iterations < 2:
         return f"--iterations must be >= 2 (the first, with the start-up, is not counted), got {args.iterations}"
+    try:
+        kwargs = json.loads(args.env_kwargs)
+        if not isinstance(kwargs, dict):
+            raise ValueError("not an object")
+        for legs in (1, 2):
+            RangerJumpEnv(legs=legs, torque_limit=100.0, **kwargs).close()
+    except (ValueError, TypeError) as e:
+        return f"--env-kwargs must be a JSON object of RangerJumpEnv settings, got {args.env_kwargs!r} ({e})"
     return None
 
 
@@ -275,12 +288,14 @@ def main() -> None:
         print(f"error: {problem}", file=sys.stderr)
         sys.exit(2)
     torch.set_num_threads(1)
+    env_kwargs = json.loads(args.env_kwargs)
     print(f"machine: {os.cpu_count()} cpus; torch threads 1; pybullet DIRECT; defaults of RangerJumpEnv")
     if args.only in ("all", "env"):
-        print("\n== one env, one process (target: >= 2,000 steps/s for one leg) ==")
+        changed = f", with {json.dumps(env_kwargs)}" if env_kwargs else ""
+        print(f"\n== one env, one process{changed} (target: >= 2,000 steps/s for one leg) ==")
         for legs in (1, 2):
             for mode in ("standing", "jumping"):
-                r = bench_env(legs, mode, args.seconds)
+                r = bench_env(legs, mode, args.seconds, env_kwargs)
                 print(f"{legs} leg(s), {mode:8s}: {r['sps']:7,.0f} env steps/s  ({r['falls']} falls)")
                 for k, v in r.items():
                     if k not in ("sps", "falls"):

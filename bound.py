@@ -179,11 +179,9 @@ def optimise(legs: int, torque_limit: float, env_config: dict[str, Any], seed: i
                    legs, torque_limit, env_config, seed, max_evals, popsize, log)  # fmt: skip
 
 
-def policy_actions(checkpoint: str | Path, legs: int, torque_limit: float, env_config: dict[str, Any]) -> np.ndarray:
-    """The actions a trained policy takes from reset seed 0 in this env, one per control step of the
-    window (clipped to the action space, as the env clips them; after a fall, its last action held)."""
+def start_policy(checkpoint: str | Path, legs: int):
+    """The policy of a --start-from checkpoint, once it is known to be one of this robot (else UsageError)."""
     import ppo_jump
-    from evaluate import rollout
 
     try:
         act, cfg = ppo_jump.load_policy(Path(checkpoint))
@@ -192,6 +190,15 @@ def policy_actions(checkpoint: str | Path, legs: int, torque_limit: float, env_c
     if cfg["legs"] != legs:
         raise UsageError(f"--start-from {checkpoint} is a policy of the {cfg['legs']}-legged robot, "
                          f"not of {legs} leg(s)")
+    return act
+
+
+def policy_actions(checkpoint: str | Path, legs: int, torque_limit: float, env_config: dict[str, Any]) -> np.ndarray:
+    """The actions a trained policy takes from reset seed 0 in this env, one per control step of the
+    window (clipped to the action space, as the env clips them; after a fall, its last action held)."""
+    from evaluate import rollout
+
+    act = start_policy(checkpoint, legs)
     env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_config)
     taken: list[np.ndarray] = []
 
@@ -398,6 +405,7 @@ def run_optimise(args: OptimiseArgs) -> int:
     for ckpt in args.start_from:
         if not Path(ckpt).is_file():
             raise UsageError(f"--start-from: checkpoint {ckpt} does not exist")
+        start_policy(ckpt, args.legs)  # before any restart runs: a wrong file costs seconds, not the restarts
     env_config = env_config_for(args.legs, args.torque_limit, args.env_kwargs)
     commit = ppo_jump.git_commit()  # the code that runs, not the one there at the end
     path = bound_path(args.out_dir, args.legs, args.torque_limit)

@@ -25,6 +25,7 @@ of the paper's claims.
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
@@ -125,6 +126,8 @@ def grid(experiments: list[str], seeds: list[int], total_timesteps: int, out_dir
             names += [e] if e not in names else []
         else:
             raise UsageError(f"unknown experiment {e!r}; allowed: {', '.join([*GROUPS, *EXPERIMENTS])}")
+    if not names:
+        raise UsageError(f"--experiments must name one or more of: {', '.join([*GROUPS, *EXPERIMENTS])}")
     if not seeds or any(s < 0 for s in seeds):
         raise UsageError(f"--seeds must be one or more integers >= 0, got {seeds}")
     if len(set(seeds)) < len(seeds):
@@ -175,7 +178,16 @@ def steps_done(run_dir: Path) -> int:
 
 
 def is_finished(run_dir: Path, total_timesteps: int) -> bool:
-    return steps_done(run_dir) >= total_timesteps
+    """Trained to the end, and its last checkpoint has its jump test in eval.csv (a run killed between the
+    two is not: its resume runs the missing test and stops)."""
+    done = steps_done(run_dir)
+    if done < total_timesteps:
+        return False
+    try:
+        with open(run_dir / "eval.csv", newline="") as f:
+            return any(row.get("checkpoint") == f"ckpt_{done:09d}.pt" for row in csv.DictReader(f))
+    except OSError:
+        return False
 
 
 def robustness_is_current(run_dir: Path) -> bool:
@@ -318,10 +330,13 @@ def read_jobs(out_dir: Path) -> dict[str, dict[str, Any]]:
         return {}
 
 
-def write_jobs(out_dir: Path, jobs: dict[str, dict[str, Any]]) -> None:
+def write_jobs(out_dir: Path, jobs: dict[str, dict[str, Any]], changed: list[str]) -> None:
+    """Record the jobs of the runs `changed` (from `jobs`) and keep every other record as the file has it now:
+    another launcher of the same folder may have written its own since this one read the file."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / f".{JOBS_FILE}.tmp"
-    tmp.write_text(json.dumps(jobs, indent=1, sort_keys=True))
+    records = read_jobs(out_dir) | {name: jobs[name] for name in changed}
+    tmp = out_dir / f".{JOBS_FILE}.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(records, indent=1, sort_keys=True))
     os.replace(tmp, out_dir / JOBS_FILE)
 
 
@@ -470,13 +485,14 @@ def run_launch(args: LaunchArgs) -> int:
             why = problem.split("; ")[0].removeprefix("--resume: ")
             raise UsageError(f"{spec.name} was made with other settings than this sweep's ({why}); give the sweep "
                              "the run's settings, or use another --out-dir")  # fmt: skip
-        if done >= spec.total_timesteps and (not spec.robustness_seeds or robustness_is_current(spec.run_dir)):
+        finished = is_finished(spec.run_dir, spec.total_timesteps)
+        if finished and (not spec.robustness_seeds or robustness_is_current(spec.run_dir)):
             print(f"{spec.name}: finished ({done:,} steps), skipped")
         elif live or pid:
             print(f"{spec.name}: {live or f'training (pid {pid})'}, left alone")
         else:
             what = "resumes at " + f"{done:,}" if done else "starts"
-            if done >= spec.total_timesteps:
+            if finished:
                 what = "trained; its robustness report runs"
             print(f"{spec.name}: {what} ({spec.total_timesteps:,} steps)")
             todo.append(spec)
@@ -512,7 +528,7 @@ def launch_slurm(args: LaunchArgs, todo: list[RunSpec], folder: Path, jobs: dict
     for spec, job in zip(todo, submitted):
         jobs[spec.name] = {"launcher": "slurm", "job_id": job.job_id, "submitted": time.strftime("%Y-%m-%d %H:%M:%S")}
         print(f"{spec.name}: Slurm job {job.job_id}")
-    write_jobs(Path(todo[0].out_dir), jobs)
+    write_jobs(Path(todo[0].out_dir), jobs, [spec.name for spec in todo])
     print(f"submitted {len(submitted)} job(s); `python sweep.py status {todo[0].out_dir}` shows the grid")
     return 0
 
@@ -534,14 +550,14 @@ def launch_local(args: LaunchArgs, todo: list[RunSpec], folder: Path, jobs: dict
     for spec in todo:  # a second launch leaves them to this one
         jobs[spec.name] = {"launcher": "local", "host": socket.gethostname(), "launcher_pid": os.getpid(),
                            "submitted": time.strftime("%Y-%m-%d %H:%M:%S")}  # fmt: skip
-    write_jobs(out_dir, jobs)
+    write_jobs(out_dir, jobs, [spec.name for spec in todo])
     try:
         while pending or running:
             while pending and len(running) < at_once:
                 spec = pending.pop(0)
                 job = ex.submit(TrainJob(spec, args.cpus_per_job))
                 jobs[spec.name] |= {"job_id": job.job_id, "started": time.strftime("%Y-%m-%d %H:%M:%S")}
-                write_jobs(out_dir, jobs)
+                write_jobs(out_dir, jobs, [spec.name])
                 running.append((spec, job))
                 print(f"{spec.name}: started (local job {job.job_id}, log {job.paths.stdout})", flush=True)
             time.sleep(2.0)
@@ -627,7 +643,7 @@ def run_status(args: StatusArgs) -> int:
         live = job_state(out_dir, jobs.get(name))
         if pid:
             state = f"training (pid {pid})"
-        elif total and done >= total:
+        elif total and is_finished(run_dir, total):
             state = "finished" if not live else f"finished; its job is still {live.split(' (')[0]} (the report)"
         elif live:
             state = live
@@ -667,12 +683,16 @@ class RunResult:
     robust: str  # "passes", "fails", "no jump to test", "not tested"
     minutes: float  # training wall time
     no_fall: dict[str, tuple[int, int]]  # perturbation condition -> (tests without a fall, tests), current report
+    setup: tuple[int, int] = (0, 0)  # (total steps, steps at T_E or before the reward tightens) of config.json
 
     @property
     def jumps_stably(self) -> bool | None:
         """The two-legged criterion: its last jump test is a stable jump in place and its robustness
-        report passes the finer-solve check (None: the test did not log stability)."""
-        return None if self.stable is None else self.stable and self.robust == "passes"
+        report passes the finer-solve check (None: unknown, the test did not log stability or the last
+        checkpoint has no robustness report yet)."""
+        if self.stable is None or self.robust == "not tested":
+            return None
+        return self.stable and self.robust == "passes"
 
 
 def perturbed_no_falls(run_dir: Path) -> dict[str, tuple[int, int]]:
@@ -709,9 +729,10 @@ def read_results(out_dir: Path) -> dict[str, list[RunResult]]:
             robust = "not tested"  # a report of an earlier checkpoint
         heights = plot_results.column(ev, "max_jump_height")
         by_experiment.setdefault(experiment, []).append(RunResult(
-            run.folder.name, int(seed), bool(total) and done >= total, done, last["max_jump_height"],
+            run.folder.name, int(seed), bool(total) and is_finished(run.folder, total), done, last["max_jump_height"],
             float(np.nanmax(heights)), last["fell"] > 0, stable, robust,
-            plot_results.training_seconds(run.train) / 60, perturbed_no_falls(run.folder)))  # fmt: skip
+            plot_results.training_seconds(run.train) / 60, perturbed_no_falls(run.folder),
+            (total, int(run.config.get("curriculum_steps") or 0))))  # fmt: skip
     return {e: sorted(by_experiment[e], key=lambda r: r.seed) for e in EXPERIMENTS if e in by_experiment}
 
 
@@ -724,14 +745,15 @@ def mean_std(xs: list[float], unit: str = " m", fmt: str = ".3f") -> str:
 
 
 def higher(a: list[float], b: list[float]) -> str:
-    """Verdict on "a is higher than b" over seeds: every seed of a above every seed of b ("holds"; with 3
-    seeds each, chance alone does that once in 20), every one below ("does not hold"), else "unclear"."""
+    """Verdict on "a is higher than b" over seeds: every seed of a above every seed of b ("holds"), every
+    one below ("does not hold"), else "unclear". Were a and b alike, chance alone would order them so once in
+    C(n_a + n_b, n_a): 1 in 20 with 3 seeds each, which a plain verdict needs; with fewer (1 in 6 for 2 and
+    2, 1 in 10 for 2 and 3) it is said to be weak."""
     if len(a) < 2 or len(b) < 2:
         return "unclear (fewer than 2 finished seeds)"
-    if min(a) > max(b):
-        return "holds"
-    if max(a) < min(b):
-        return "does not hold"
+    if min(a) > max(b) or max(a) < min(b):
+        verdict, orders = ("holds" if min(a) > max(b) else "does not hold"), math.comb(len(a) + len(b), len(a))
+        return verdict if orders >= 20 else f"{verdict}, weakly (chance alone: 1 in {orders})"
     return "unclear (the seeds overlap)"
 
 
@@ -746,8 +768,15 @@ def claims(results: dict[str, list[RunResult]]) -> list[tuple[str, str, str]]:
 
     out = []
     v1, v2 = higher(final("1leg_ta100"), final("1leg_ta50")), higher(final("1leg_ta150"), final("1leg_ta100"))
-    verdict = v1 if v1 == v2 else ("does not hold" if "does not hold" in (v1, v2) else f"unclear (50→100: {v1}; "
-                                                                                         f"100→150: {v2})")  # fmt: skip
+    both = f"(50→100: {v1}; 100→150: {v2})"
+    if v1 == v2:
+        verdict = v1
+    elif v1.startswith("does not hold") or v2.startswith("does not hold"):
+        verdict = f"does not hold {both}"
+    elif v1.startswith("holds") and v2.startswith("holds"):  # one of them weakly
+        verdict = f"holds, weakly {both}"
+    else:
+        verdict = f"unclear {both}"
     out.append(("one leg: a higher limit jumps higher (50 < 100 < 150 N·m; paper 0.226, 0.663, 0.920 m)", verdict,
                 numbers("1leg_ta50", "1leg_ta100", "1leg_ta150")))  # fmt: skip
     out.append(("one leg: 100→50 beats 50 N·m alone (paper 0.391 vs 0.236 m)",
@@ -804,6 +833,11 @@ def summary_markdown(out_dir: Path) -> str:
              "| --- " * (10 + len(perturbations)) + "|"]  # fmt: skip
     for e, rs in results.items():
         done = [r for r in rs if r.finished]
+        setups = sorted({r.setup for r in done})
+        if len(setups) > 1:  # one out-dir, two grids: their seeds are not one experiment
+            print(f"warning: {e} pools finished runs of different lengths (total, stage-1 steps: "
+                  f"{', '.join(f'{t:,}, {c:,}' for t, c in setups)}); give each length its own --out-dir",
+                  file=sys.stderr)  # fmt: skip
         legs, t_e, t_a = EXPERIMENTS[e]
         unfinished = len(rs) - len(done)
         count = f"{len(done)}" + (f" (+{unfinished} unfinished)" if unfinished else "")

@@ -58,14 +58,20 @@ def test_a_tiny_optimisation_improves_on_its_start_and_replays(tmp_path):
     assert (tmp_path / "strip.png").stat().st_size > 1000
 
 
+ONE_LEG_POLICY = ROOT / "results" / "1leg_ta100_s1" / "checkpoints" / "ckpt_003002368.pt"  # a committed reference run
+
+
 def test_bad_input_is_one_line():
     for flags, text in ((["optimise", "--legs", "3"], "--legs"), (["optimise", "--max-evals", "0"], "--max-evals"),
                         (["replay", "nope.json"], "does not exist"), (["frobnicate"], "first argument"),
                         (["optimise", "--sequence-seconds", "3"], "--sequence-seconds"),
                         (["optimise", "--popsize", "1"], "--popsize must be >= 2"),
                         (["replay", str(ROOT / "README.md")], "is not a bound.py trajectory"),
-                        (["summary", "/nonexistent"], "holds no bound_*leg_*.json")):  # fmt: skip
-        r = subprocess.run([sys.executable, str(ROOT / "bound.py"), *flags], capture_output=True, text=True, cwd=ROOT)
+                        (["summary", "/nonexistent"], "holds no bound_*leg_*.json"),
+                        (["optimise", "--legs", "2", "--start-from", str(ONE_LEG_POLICY)],  # before any restart
+                         "is a policy of the 1-legged robot")):  # fmt: skip
+        r = subprocess.run([sys.executable, str(ROOT / "bound.py"), *flags], capture_output=True, text=True, cwd=ROOT,
+                           timeout=120)  # fmt: skip
         assert r.returncode == 2 and text in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
@@ -99,7 +105,7 @@ def test_more_restarts_add_to_the_file(tmp_path):
 def test_a_restart_from_a_policy_repeats_its_first_jump_and_improves_on_it(tmp_path):
     import ppo_jump
 
-    ckpt = ROOT / "results" / "1leg_ta100_s1" / "checkpoints" / "ckpt_003002368.pt"  # a committed reference run
+    ckpt = ONE_LEG_POLICY
     cfg = bound.env_config_for(1, 100.0, "{}")
     actions = bound.policy_actions(ckpt, 1, 100.0, cfg)
     env = bound.RangerJumpEnv(legs=1, torque_limit=100.0, **cfg)

@@ -223,3 +223,8 @@ def test_benchmark_refuses_flags_that_measure_nothing():
     assert "--rounds must be >= 1" in benchmark.check(benchmark.Args(rounds=0))
     assert "--seconds must be a finite number > 0" in benchmark.check(benchmark.Args(seconds=float("nan")))
     assert benchmark.check(benchmark.Args()) is None
+    for bad in ("[1]", '{"bogus": 1}', '{"physics_hz": 333}', "not json"):
+        assert "--env-kwargs must be a JSON object of RangerJumpEnv settings" in benchmark.check(
+            benchmark.Args(env_kwargs=bad))
+    assert benchmark.check(benchmark.Args(env_kwargs='{"solver_iterations": 5}')) is None
+    assert benchmark.bench_env(1, "standing", 0.05, {"solver_iterations": 5})["sps"] > 0

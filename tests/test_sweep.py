@@ -78,6 +78,8 @@ def test_claim_verdicts_need_every_seed_on_one_side():
     assert sweep.higher([0.1, 0.2, 0.3], [0.5, 0.6, 0.7]) == "does not hold"
     assert sweep.higher([0.1, 0.6, 0.3], [0.5, 0.2, 0.7]).startswith("unclear")
     assert sweep.higher([0.9], [0.1, 0.2]).startswith("unclear (fewer")
+    assert sweep.higher([0.5, 0.6], [0.1, 0.2]) == "holds, weakly (chance alone: 1 in 6)"  # 2 seeds each
+    assert sweep.higher([0.1, 0.2], [0.5, 0.6, 0.7]) == "does not hold, weakly (chance alone: 1 in 10)"
     results = {
         "1leg_ta50": [result("1leg_ta50", s, h) for s, h in ((1, 0.20), (2, 0.25), (3, 0.22))],
         "1leg_ta100": [result("1leg_ta100", s, h) for s, h in ((1, 0.60), (2, 0.70), (3, 0.65))],
@@ -90,7 +92,14 @@ def test_claim_verdicts_need_every_seed_on_one_side():
     }
     verdicts = [v for _, v, _ in sweep.claims(results)]
     assert verdicts[0].startswith("unclear") and "100→150: unclear" in verdicts[0]
-    assert verdicts[1] == "holds"  # 0.35-0.40 above 0.20-0.25; the unfinished 9.9 is left out
+    assert verdicts[1] == "holds, weakly (chance alone: 1 in 10)"  # 0.35-0.40 above 0.20-0.25, 2 seeds against 3
+    results["1leg_te100_ta50"][2] = result("1leg_te100_ta50", 3, 0.38)  # the unfinished 9.9 was left out
+    assert [v for _, v, _ in sweep.claims(results)][1] == "holds"
+    results["1leg_ta150"][2] = result("1leg_ta150", 3, 0.92)
+    assert sweep.claims(results)[0][1] == "holds"  # 3 seeds each, every one above the next limit's
+    results["1leg_ta50"] = results["1leg_ta50"][:2]
+    assert sweep.claims(results)[0][1] == ("holds, weakly (50→100: holds, weakly (chance alone: 1 in 10); "
+                                           "100→150: holds)")  # fmt: skip
     assert verdicts[2].startswith("unclear (fewer")  # no 150→50 runs
     assert verdicts[3] == "unclear"  # 100→50 jumps stably in 2 of 2, but 150→50 too in 1 of 2
     results["2leg_te100_ta50"] = [result("2leg_te100_ta50", s, 0.25, s == 1) for s in (1, 2)]
@@ -101,6 +110,29 @@ def test_claim_verdicts_need_every_seed_on_one_side():
     for r in results["2leg_te100_ta50"][:2]:
         r.robust = "fails"  # in place at the nominal solve, not at the finer ones
     assert sweep.claims(results)[3][1] == "unclear"  # 1 of 3 pass both: not most seeds
+    results["2leg_te150_ta50"][1].robust = "not tested"  # its report is still to come: unknown, not a failure
+    assert results["2leg_te150_ta50"][1].jumps_stably is None
+    assert sweep.claims(results)[3][1] == "unclear (fewer than 2 finished seeds)"
+
+
+def test_two_launchers_of_one_folder_keep_each_others_job_records(tmp_path):
+    mine = sweep.read_jobs(tmp_path)  # this launcher reads the (empty) records ...
+    sweep.write_jobs(tmp_path, {"1leg_ta50_s1": {"launcher": "local", "launcher_pid": 1}}, ["1leg_ta50_s1"])  # another
+    mine["1leg_ta50_s2"] = {"launcher": "local", "launcher_pid": 2}
+    sweep.write_jobs(tmp_path, mine, ["1leg_ta50_s2"])  # ... and writes its own later
+    assert sorted(sweep.read_jobs(tmp_path)) == ["1leg_ta50_s1", "1leg_ta50_s2"]
+    assert [p.name for p in tmp_path.iterdir()] == [sweep.JOBS_FILE]  # no temporary file left
+
+
+def test_a_run_is_finished_only_once_its_last_checkpoint_has_its_jump_test(tmp_path):
+    (tmp_path / "checkpoints").mkdir()
+    (tmp_path / "checkpoints" / "ckpt_000001024.pt").write_bytes(b"")
+    assert sweep.steps_done(tmp_path) == 1024 and not sweep.is_finished(tmp_path, 1024)  # killed before the test
+    (tmp_path / "eval.csv").write_text("global_step,max_jump_height,checkpoint\n512,0.1,ckpt_000000512.pt\n")
+    assert not sweep.is_finished(tmp_path, 1024)
+    with open(tmp_path / "eval.csv", "a") as f:
+        f.write("1024,0.2,ckpt_000001024.pt\n")
+    assert sweep.is_finished(tmp_path, 1024) and not sweep.is_finished(tmp_path, 2048)
 
 
 @pytest.mark.parametrize(
@@ -108,6 +140,7 @@ def test_claim_verdicts_need_every_seed_on_one_side():
     [
         (["--experiments", "3leg"], "unknown experiment '3leg'"),
         (["--seeds", "-1"], "--seeds must be"),
+        (["--experiments"], "--experiments must name one or more of: all, 1leg, 2leg"),
         (["--launcher", "pbs"], "--launcher must be local or slurm"),
         (["--ppo-args=--seed 3"], "--ppo-args may not set --seed"),
         (["--ppo-args=--num-envs '4"], "--ppo-args is not a valid"),
@@ -198,6 +231,9 @@ def test_local_grid_runs_skips_what_is_finished_and_resumes_what_was_stopped(tmp
     assert row[7].strip().endswith("of 1")  # robustness: s1's report counts, s2 has none
     assert [row[k].strip().endswith("of 1 (1 run)") for k in (9, 10, 11)] == [True] * 3, row  # pushes, latency
     assert "one leg: 100→50 beats 50 N·m alone" in summary and "unclear (fewer than 2 finished seeds)" in summary
+    config_path = tmp_path / "1leg_ta100_s2" / "config.json"  # as if made by another grid in the same folder
+    config_path.write_text(json.dumps({**json.loads(config_path.read_text()), "curriculum_steps": 1234}))
+    assert "warning: 1leg_ta100 pools finished runs of different lengths" in run_sweep("summary", str(tmp_path)).stderr
 
 
 # ---------------------------------------------------------------------------- a real Slurm

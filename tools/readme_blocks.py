@@ -115,7 +115,10 @@ def update(readme: Path, cwd: Path, check: bool, write_to: Path | None = None) -
             return 1
         print("every README block matches its command")
         return 0
-    (write_to or readme).write_text("".join(pieces), encoding="utf-8")
+    target = write_to or readme
+    tmp = target.with_name(target.name + ".tmp")  # a kill mid-write leaves the README as it was
+    tmp.write_text("".join(pieces), encoding="utf-8")
+    tmp.replace(target)
     print(f"rewrote {len(stale)} block(s): {', '.join(stale) or '-'}")
     return 0
 
