@@ -530,9 +530,10 @@ def summary_lines(folder: Path) -> list[str]:
     for path in sorted(Path(folder).glob("bound_*leg_*.json"), key=lambda p: (p.name.split("leg")[0], len(p.name),
                                                                               p.name)):  # fmt: skip
         d = load_bound(path)
+        runs = d.get("restarts") or []  # a hand-written bound has none
         restarts = ", ".join(f"{r['apex']:.3f}" + ("" if r["landed"] else " (fell)") + _start_label(r)
-                             for r in d["restarts"])  # fmt: skip
-        evals = sum(r["evaluations"] for r in d["restarts"])
+                             for r in runs) or "-"  # fmt: skip
+        evals = sum(r.get("evaluations", 0) for r in runs)
         robot = "one leg" if d["legs"] == 1 else "two legs"
         rep = d.get("replay") or {}
         seeds = [r["apex"] for r in rep.get("seeds", {}).values()]
@@ -543,9 +544,10 @@ def summary_lines(folder: Path) -> list[str]:
         s = d.get("scripted_jump") or {}
         scripted = f"{s['apex']:.3f} m" + ("" if s.get("landed") else " (fell)") if s else "-"
         agree = d.get("restarts_within_3_percent", "-")
+        spread = f"{d['spread']:.1%}" if "spread" in d else "-"
+        wall = f"{d['wall_seconds'] / 60:.0f} min" if "wall_seconds" in d else "-"
         lines.append(f"| {robot} | {d['torque_limit']:g} N·m | {d['apex']:.3f} m | {restarts} ({agree} within 3 %) | "
-                     f"{d['spread']:.1%} | "
-                     f"{replays} | {scripted} | {evals:,} | {d['wall_seconds'] / 60:.0f} min |")  # fmt: skip
+                     f"{spread} | {replays} | {scripted} | {evals:,} | {wall} |")  # fmt: skip
     return lines
 
 

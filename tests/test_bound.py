@@ -75,6 +75,16 @@ def test_bad_input_is_one_line():
         assert r.returncode == 2 and text in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
+def test_a_hand_written_bound_has_a_summary_row(tmp_path):
+    data = json.loads(next((ROOT / "results" / "bounds").glob("bound_1leg_*.json")).read_text())
+    for key in ("restarts", "spread", "wall_seconds", "restarts_within_3_percent"):  # what only optimise writes
+        data.pop(key, None)
+    (tmp_path / "bound_1leg_77.json").write_text(json.dumps(data))
+    row = bound.summary_lines(tmp_path)[2]
+    assert row.startswith("| one leg |") and f"{data['apex']:.3f} m | - (- within 3 %) | - |" in row
+    assert row.endswith("| 0 | - |")  # no evaluations, no wall time
+
+
 def test_the_offsets_cover_the_stretch_asked_for_and_no_more():
     steps, dt = 125, 0.02  # the 2.5-s window at 50 Hz
     short = bound.sequence_basis(steps, dt)  # the default: 8 knots over the first 1.5 s
