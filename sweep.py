@@ -366,17 +366,23 @@ def job_state(out_dir: Path, record: dict[str, Any] | None) -> str | None:
             return f"queued (Slurm job {record['job_id']}, {state})"
         return None
     # local: queued while the launcher that holds it is alive (the trainer's pid file says when it trains)
-    if record.get("host") == socket.gethostname() and pid_alive(record.get("launcher_pid")):
+    if record.get("host") == socket.gethostname() and launcher_alive(record.get("launcher_pid")):
         return f"queued (local launcher, pid {record['launcher_pid']})"
     return None
 
 
-def pid_alive(pid: Any) -> bool:
+def launcher_alive(pid: Any) -> bool:
+    """Whether the launcher `pid` still runs: the process exists and, where /proc says what it runs, it runs
+    sweep.py (after a reboot its number may well belong to another program, and the run is not queued)."""
     try:
         os.kill(int(pid), 0)
-        return True
     except (TypeError, ValueError, OSError):
         return False
+    try:
+        argv = Path(f"/proc/{int(pid)}/cmdline").read_bytes().split(b"\0")
+    except OSError:  # no /proc (macOS): the pid alone
+        return True
+    return any(os.path.basename(a) == b"sweep.py" for a in argv) or b"-m\0sweep\0" in b"\0".join(argv) + b"\0"
 
 
 # ============================================================================ launch

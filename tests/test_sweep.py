@@ -124,6 +124,15 @@ def test_two_launchers_of_one_folder_keep_each_others_job_records(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == [sweep.JOBS_FILE]  # no temporary file left
 
 
+def test_a_job_record_of_a_launcher_that_is_gone_is_no_live_job():
+    host = __import__("socket").gethostname()
+    me = {"launcher": "local", "host": host, "launcher_pid": os.getpid()}  # pytest: not sweep.py
+    assert sweep.job_state(Path("."), me) is None  # a reused pid, as after a reboot
+    with subprocess.Popen([sys.executable, str(ROOT / "sweep.py"), "launch", "--help"], stdout=subprocess.PIPE) as p:
+        assert sweep.launcher_alive(p.pid) or p.poll() is not None  # a sweep.py process counts while it runs
+    assert not sweep.launcher_alive(None) and not sweep.launcher_alive(2**22 + 1)
+
+
 def test_a_run_is_finished_only_once_its_last_checkpoint_has_its_jump_test(tmp_path):
     (tmp_path / "checkpoints").mkdir()
     (tmp_path / "checkpoints" / "ckpt_000001024.pt").write_bytes(b"")
