@@ -345,13 +345,17 @@ SLURM_ACTIVE = {"PENDING", "RUNNING", "REQUEUED", "REQUEUE_HOLD", "REQUEUE_FED",
 
 
 def slurm_state(out_dir: Path, job_id: str) -> str:
-    """Slurm's state of a job from its accounting (sacct), "UNKNOWN" if it cannot be read."""
-    try:
-        out = subprocess.run(["sacct", "-n", "-X", "-P", "-o", "State", "-j", job_id], capture_output=True,
-                             text=True, timeout=30)  # fmt: skip
-        return out.stdout.split()[0] if out.returncode == 0 and out.stdout.split() else "UNKNOWN"
-    except (OSError, subprocess.TimeoutExpired):  # no Slurm here: say so rather than fail
-        return "UNKNOWN"
+    """Slurm's state of a job from its accounting (sacct); without accounting, from the queue (squeue: a job
+    still pending or running, which is what decides whether launch leaves it alone); "UNKNOWN" if neither
+    can be read."""
+    for cmd in (["sacct", "-n", "-X", "-P", "-o", "State", "-j", job_id], ["squeue", "-h", "-j", job_id, "-o", "%T"]):
+        try:
+            out = subprocess.run(cmd, capture_output=True, text=True, timeout=30)
+        except (OSError, subprocess.TimeoutExpired):  # no Slurm here: say so rather than fail
+            continue
+        if out.returncode == 0 and out.stdout.split():
+            return out.stdout.split()[0]
+    return "UNKNOWN"
 
 
 def job_state(out_dir: Path, record: dict[str, Any] | None) -> str | None:

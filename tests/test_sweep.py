@@ -133,6 +133,17 @@ def test_a_job_record_of_a_launcher_that_is_gone_is_no_live_job():
     assert not sweep.launcher_alive(None) and not sweep.launcher_alive(2**22 + 1)
 
 
+def test_without_slurm_accounting_the_queue_says_whether_a_job_lives(tmp_path, monkeypatch):
+    for name, text in (("sacct", "exit 1"), ("squeue", 'echo RUNNING; [ "$3" = 42_1 ]')):  # no accounting
+        (tmp_path / name).write_text(f"#!/bin/sh\n{text}\n")
+        (tmp_path / name).chmod(0o755)
+    monkeypatch.setenv("PATH", f"{tmp_path}{os.pathsep}{os.environ['PATH']}")
+    record = {"launcher": "slurm", "job_id": "42_1"}
+    assert sweep.slurm_state(tmp_path, "42_1") == "RUNNING"
+    assert sweep.job_state(tmp_path, record) == "running (Slurm job 42_1)"  # launch leaves it alone
+    assert sweep.slurm_state(tmp_path, "43_0") == "UNKNOWN"
+
+
 def test_a_run_is_finished_only_once_its_last_checkpoint_has_its_jump_test(tmp_path):
     (tmp_path / "checkpoints").mkdir()
     (tmp_path / "checkpoints" / "ckpt_000001024.pt").write_bytes(b"")
