@@ -124,12 +124,21 @@ def test_two_launchers_of_one_folder_keep_each_others_job_records(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == [sweep.JOBS_FILE]  # no temporary file left
 
 
-def test_a_job_record_of_a_launcher_that_is_gone_is_no_live_job():
+def test_a_job_record_of_a_launcher_that_is_gone_is_no_live_job(tmp_path):
     host = __import__("socket").gethostname()
     me = {"launcher": "local", "host": host, "launcher_pid": os.getpid()}  # pytest: not sweep.py
     assert sweep.job_state(Path("."), me) is None  # a reused pid, as after a reboot
-    with subprocess.Popen([sys.executable, str(ROOT / "sweep.py"), "launch", "--help"], stdout=subprocess.PIPE) as p:
-        assert sweep.launcher_alive(p.pid) or p.poll() is not None  # a sweep.py process counts while it runs
+    (tmp_path / "sweep.py").write_text("import time\ntime.sleep(60)\n")  # a launcher that waits
+    proc = subprocess.Popen([sys.executable, str(tmp_path / "sweep.py")])
+    try:
+        deadline = time.time() + 30  # until the child has exec'd (before, /proc shows pytest's command line)
+        while not sweep.launcher_alive(proc.pid) and time.time() < deadline:
+            time.sleep(0.05)
+        assert sweep.launcher_alive(proc.pid)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert not sweep.launcher_alive(proc.pid)
     assert not sweep.launcher_alive(None) and not sweep.launcher_alive(2**22 + 1)
 
 
