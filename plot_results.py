@@ -362,13 +362,7 @@ def aggregate_seeds(curves: Sequence[Curve], band: Literal["minmax", "std"] = "m
     linearly interpolated onto the union of all steps inside [latest first step, earliest last
     step], so every point averages all curves. `band` is "minmax" or "std" (sample std, ddof=1).
     """
-    cleaned = []
-    for steps, values in curves:
-        steps, values = np.asarray(steps, dtype=float), np.asarray(values, dtype=float)
-        ok = np.isfinite(steps) & np.isfinite(values)
-        if ok.any():
-            unique, last = np.unique(steps[ok][::-1], return_index=True)
-            cleaned.append((unique, values[ok][::-1][last]))
+    cleaned = [c for c in map(clean_curve, curves) if len(c[0])]
     if not cleaned:
         return None
     start = max(steps[0] for steps, _ in cleaned)
@@ -388,15 +382,21 @@ def aggregate_seeds(curves: Sequence[Curve], band: Literal["minmax", "std"] = "m
     return SeedBand(grid, mean, low, high, len(cleaned), stop if longest > stop else None)
 
 
+def clean_curve(curve: Curve) -> Curve:
+    """A (steps, values) curve without NaN points, sorted by step; a repeated step (a resumed run) keeps its
+    last value."""
+    steps, values = np.asarray(curve[0], dtype=float), np.asarray(curve[1], dtype=float)
+    ok = np.isfinite(steps) & np.isfinite(values)
+    unique, last = np.unique(steps[ok][::-1], return_index=True)
+    return unique, values[ok][::-1][last]
+
+
 def seeds_beyond(curves: Sequence[Curve], cut_at: float) -> list[Curve]:
     """The part of each (steps, values) curve past `cut_at`, where the mean of all seeds ends, from its last
     point at or before `cut_at` so that the line starts on the band; NaN points dropped, curves that end
     by `cut_at` left out."""
     parts = []
-    for steps, values in curves:
-        steps, values = np.asarray(steps, dtype=float), np.asarray(values, dtype=float)
-        ok = np.isfinite(steps) & np.isfinite(values)
-        steps, values = steps[ok], values[ok]
+    for steps, values in map(clean_curve, curves):
         if len(steps) and steps[-1] > cut_at:
             first = max(int(np.searchsorted(steps, cut_at, side="right")) - 1, 0)
             parts.append((steps[first:], values[first:]))
