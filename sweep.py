@@ -803,7 +803,10 @@ def claims(results: dict[str, list[RunResult]]) -> list[tuple[str, str, str]]:
     if n1 < 2 or any(n < 2 for _, n in others):
         v4 = "unclear (fewer than 2 finished seeds)"
     elif 2 * k1 > n1 and all(k == 0 for k, _ in others):
-        v4 = "holds"
+        # were stability alike in all three, the k1 stable runs would all fall on 100->50 once in
+        # C(n, k1) / C(n1, k1) (n: the finished runs of all three), which a plain verdict needs at 20
+        orders = math.comb(n1 + sum(n for _, n in others), k1) // math.comb(n1, k1)
+        v4 = "holds" if orders >= 20 else f"holds, weakly (chance alone: 1 in {orders})"
     elif k1 == 0 or any(k / n >= k1 / n1 for k, n in others):
         v4 = "does not hold"
     else:

@@ -106,7 +106,10 @@ def test_claim_verdicts_need_every_seed_on_one_side():
     assert sweep.claims(results)[3][1] == "does not hold"  # 1 of 2 each: 100→50 does no better
     results["2leg_te150_ta50"] = [result("2leg_te150_ta50", s, 0.1, False) for s in (1, 2)]
     results["2leg_te100_ta50"] = [result("2leg_te100_ta50", s, 0.25, True) for s in (1, 2, 3)]
-    assert sweep.claims(results)[3][1] == "holds"
+    assert sweep.claims(results)[3][1] == "holds"  # all 3 stable runs on 100->50: chance alone 1 in C(7, 3) = 35
+    results["2leg_te100_ta50"][2] = result("2leg_te100_ta50", 3, 0.25, False)
+    assert sweep.claims(results)[3][1] == "holds, weakly (chance alone: 1 in 7)"  # 2 of 3: C(7, 2) / C(3, 2)
+    results["2leg_te100_ta50"][2] = result("2leg_te100_ta50", 3, 0.25, True)
     for r in results["2leg_te100_ta50"][:2]:
         r.robust = "fails"  # in place at the nominal solve, not at the finer ones
     assert sweep.claims(results)[3][1] == "unclear"  # 1 of 3 pass both: not most seeds
