@@ -369,8 +369,10 @@ def job_state(out_dir: Path, record: dict[str, Any] | None) -> str | None:
         if state in SLURM_ACTIVE:
             return f"queued (Slurm job {record['job_id']}, {state})"
         return None
-    # local: queued while the launcher that holds it is alive (the trainer's pid file says when it trains)
-    if record.get("host") == socket.gethostname() and launcher_alive(record.get("launcher_pid")):
+    # local: queued while the launcher that holds it is alive and has not seen it end (the trainer's pid file
+    # says when it trains)
+    alive = record.get("host") == socket.gethostname() and launcher_alive(record.get("launcher_pid"))
+    if alive and "ended" not in record:
         return f"queued (local launcher, pid {record['launcher_pid']})"
     return None
 
@@ -573,6 +575,8 @@ def launch_local(args: LaunchArgs, todo: list[RunSpec], folder: Path, jobs: dict
             time.sleep(2.0)
             for spec, job in [r for r in running if r[1].done()]:
                 running.remove((spec, job))
+                jobs[spec.name]["ended"] = time.strftime("%Y-%m-%d %H:%M:%S")  # status: no longer queued
+                write_jobs(out_dir, jobs, [spec.name])
                 try:
                     res = job.result()
                     print(f"{spec.name}: {res['state']} at {res['steps']:,} steps", flush=True)

@@ -138,6 +138,9 @@ def test_a_job_record_of_a_launcher_that_is_gone_is_no_live_job(tmp_path):
         while not sweep.launcher_alive(proc.pid) and time.time() < deadline:
             time.sleep(0.05)
         assert sweep.launcher_alive(proc.pid)
+        mine = {"launcher": "local", "host": host, "launcher_pid": proc.pid}
+        assert sweep.job_state(Path("."), mine).startswith("queued")
+        assert sweep.job_state(Path("."), mine | {"ended": "2026-12-22 07:56:33"}) is None  # its launcher saw it end
     finally:
         proc.kill()
         proc.wait()
