@@ -758,6 +758,12 @@ def mean_std(xs: list[float], unit: str = " m", fmt: str = ".3f") -> str:
     return f"{np.mean(xs):{fmt}} ± {np.std(xs, ddof=1):{fmt}}{unit}"
 
 
+def rated(verdict: str, orders: int) -> str:
+    """`verdict`, said to be weak where chance alone would give the same outcome more often than once in 20
+    (once in `orders`)."""
+    return verdict if orders >= 20 else f"{verdict}, weakly (chance alone: 1 in {orders})"
+
+
 def higher(a: list[float], b: list[float]) -> str:
     """Verdict on "a is higher than b" over seeds: every seed of a above every seed of b ("holds"), every
     one below ("does not hold"), else "unclear". Were a and b alike, chance alone would order them so once in
@@ -766,8 +772,7 @@ def higher(a: list[float], b: list[float]) -> str:
     if len(a) < 2 or len(b) < 2:
         return "unclear (fewer than 2 finished seeds)"
     if min(a) > max(b) or max(a) < min(b):
-        verdict, orders = ("holds" if min(a) > max(b) else "does not hold"), math.comb(len(a) + len(b), len(a))
-        return verdict if orders >= 20 else f"{verdict}, weakly (chance alone: 1 in {orders})"
+        return rated("holds" if min(a) > max(b) else "does not hold", math.comb(len(a) + len(b), len(a)))
     return "unclear (the seeds overlap)"
 
 
@@ -808,9 +813,8 @@ def claims(results: dict[str, list[RunResult]]) -> list[tuple[str, str, str]]:
         v4 = "unclear (fewer than 2 finished seeds)"
     elif 2 * k1 > n1 and all(k == 0 for k, _ in others):
         # were stability alike in all three, the k1 stable runs would all fall on 100->50 once in
-        # C(n, k1) / C(n1, k1) (n: the finished runs of all three), which a plain verdict needs at 20
-        orders = math.comb(n1 + sum(n for _, n in others), k1) // math.comb(n1, k1)
-        v4 = "holds" if orders >= 20 else f"holds, weakly (chance alone: 1 in {orders})"
+        # C(n, k1) / C(n1, k1) (n: the finished runs of all three)
+        v4 = rated("holds", math.comb(n1 + sum(n for _, n in others), k1) // math.comb(n1, k1))
     elif k1 == 0 or any(k / n >= k1 / n1 for k, n in others):
         v4 = "does not hold"
     else:
