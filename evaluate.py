@@ -305,6 +305,12 @@ def _progress(done: int, total: int) -> None:
         print(f"{done}/{total} jump tests", flush=True, file=sys.stderr)
 
 
+def rises(test: dict[str, float]) -> bool:
+    """A jump test that jumps: a flight, and the pelvis above its standing height (a robot that shuffles its
+    feet off the ground from a crouch has flights, and rises 0 m)."""
+    return test["num_jumps"] > 0 and test["max_jump_height"] > 0
+
+
 def robustness(checkpoint: str | Path, seeds: int = 5, seconds: float = 30.0, jobs: int = 1) -> dict[str, Any]:
     """Jump tests of `checkpoint` under every condition from reset seeds 0 .. seeds-1."""
     import ppo_jump
@@ -335,7 +341,7 @@ def robustness(checkpoint: str | Path, seeds: int = 5, seconds: float = 30.0, jo
             for s, r in results[name].items()
         )
         verdicts[name] = ok
-    jumps = any(r["num_jumps"] for r in nominal.values())  # standing still passes any solve: not a pass
+    jumps = any(rises(r) for r in nominal.values())  # standing still passes any solve: not a pass
     passes = jumps and all(verdicts.values()) and not any(r["fell"] for r in nominal.values())
     return {
         "checkpoint": str(checkpoint),
@@ -375,16 +381,16 @@ def report_markdown(report: dict[str, Any], command: str, commit: str) -> str:
     for name, cond in report["conditions"].items():
         tests = cond["tests"]
         h = [t["max_jump_height"] for t in tests]
-        rel = [x / n - 1 if n > 0 else float("nan") for x, n in zip(h, nominal)]
+        rel = [100 * (x / n - 1) for x, n in zip(h, nominal) if n > 0]  # no height of its own to compare with
         lines.append(
-            f"| {name} | {_span(h, '.3f')} | {_span([100 * r for r in rel], '+.1f')} % | "
+            f"| {name} | {_span(h, '.3f')} | {_span(rel, '+.1f') + ' %' if rel else '-'} | "
             f"{_span([t['max_foot_clearance'] for t in tests], '.3f')} | "
             f"{_span([t['num_jumps'] for t in tests], 'd')} | {sum(t['fell'] for t in tests)} of {len(tests)} | "
             + " | ".join(_span([t.get(k, math.nan) for t in tests], fmt) for k, fmt in STABILITY_FORMATS) + " |"
         )
     verdict = "passes" if report["passes"] else "does not pass"
-    if not any(t["num_jumps"] for t in report["conditions"]["nominal"]["tests"]):
-        verdict = "nothing to test: no flight in the nominal tests, so it does not pass"
+    if not any(rises(t) for t in report["conditions"]["nominal"]["tests"]):
+        verdict = "nothing to test: no jump (a flight that rises) in the nominal tests, so it does not pass"
     lines += [
         "",
         f"**Finer solves: {verdict}** (no fall from any seed, and max jump height within "

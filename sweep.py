@@ -697,7 +697,7 @@ class RunResult:
     robust: str  # "passes", "fails", "no jump to test", "not tested"
     minutes: float  # training wall time
     no_fall: dict[str, tuple[int, int]]  # perturbation condition -> (tests without a fall, tests), current report
-    setup: tuple[int, int] = (0, 0)  # (total steps, steps at T_E or before the reward tightens) of config.json
+    setup: tuple[int, int] = (0, 0)  # (total steps, staged_steps) of config.json
 
     @property
     def jumps_stably(self) -> bool | None:
@@ -724,6 +724,14 @@ def perturbed_no_falls(run_dir: Path) -> dict[str, tuple[int, int]]:
         return {}
 
 
+def staged_steps(config: dict[str, Any]) -> int:
+    """The steps before the run's second stage (its torque switch, or, for a plain run, the reward switch its
+    stage-1 length sets); 0 for a plain run whose reward does not tighten (one leg), where they change nothing."""
+    if config.get("t_e") is None and not config.get("switch_env_kwargs"):
+        return 0
+    return int(config.get("curriculum_steps") or 0)
+
+
 def read_results(out_dir: Path) -> dict[str, list[RunResult]]:
     """Every run of the grid folder, by experiment name."""
     import plot_results
@@ -746,7 +754,7 @@ def read_results(out_dir: Path) -> dict[str, list[RunResult]]:
             run.folder.name, int(seed), bool(total) and is_finished(run.folder, total), done, last["max_jump_height"],
             float(np.nanmax(heights)), last["fell"] > 0, stable, robust,
             plot_results.training_seconds(run.train) / 60, perturbed_no_falls(run.folder),
-            (total, int(run.config.get("curriculum_steps") or 0))))  # fmt: skip
+            (total, staged_steps(run.config))))  # fmt: skip
     return {e: sorted(by_experiment[e], key=lambda r: r.seed) for e in EXPERIMENTS if e in by_experiment}
 
 

@@ -401,3 +401,22 @@ def test_one_thread_gives_the_same_jump_test():
         torch.set_num_threads(before)
     assert results[0] == results[1]
     assert results[0]["horizontal_drift_m"] > 0.0  # it moved
+
+
+def test_the_report_of_a_robot_that_does_not_rise_says_so_and_compares_no_heights() -> None:
+    def test(height: float, flights: int = 1) -> dict[str, float]:
+        return {"max_jump_height": height, "max_foot_clearance": 0.01, "num_jumps": flights, "fell": 0,
+                "apex_tilt_deg": 0.0, "yaw_drift_deg": 0.0, "horizontal_drift_m": 0.1}  # fmt: skip
+
+    names = ("nominal", *evaluate.FINER_SOLVES)
+    conditions = {name: {"overrides": {}, "tests": [test(0.0), test(0.0, 0)]} for name in names}
+    report = {"checkpoint": "ckpt.pt", "torque_limit": 50.0, "seeds": [0, 1], "seconds": 30.0, "wall_seconds": 1.0,
+              "conditions": conditions, "finer_solves_pass": dict.fromkeys(evaluate.FINER_SOLVES, False),
+              "passes": False}  # fmt: skip
+    text = evaluate.report_markdown(report, "python evaluate.py robustness ckpt.pt", "abc")
+    assert "nan" not in text and "| nominal | 0.000 | - |" in text
+    assert "nothing to test: no jump (a flight that rises)" in text
+    assert not evaluate.rises(test(0.0)) and evaluate.rises(test(0.01)) and not evaluate.rises(test(0.01, 0))
+    conditions["nominal"]["tests"] = [test(0.2), test(0.0, 0)]  # one seed jumps: its own height is compared
+    text = evaluate.report_markdown(report, "python evaluate.py robustness ckpt.pt", "abc")
+    assert "| nominal | 0.000 to 0.200 | +0.0 % |" in text and "nothing to test" not in text

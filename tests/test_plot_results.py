@@ -545,12 +545,15 @@ def test_table_shows_whether_the_robustness_report_passes(tmp_path: Path) -> Non
     report = {"passes": True, "checkpoint": "ckpt_030000000.pt", "conditions": {"nominal": {"tests": [
         {"num_jumps": 0, "fell": 0, "max_jump_height": 0.001}]}}}  # fmt: skip
     (still / "robustness.json").write_text(json.dumps(report))
+    shuffles = write_run(tmp_path / "e", t_a=100.0)  # flights of the feet, no rise of the pelvis: no jump either
+    report["conditions"]["nominal"]["tests"] = [{"num_jumps": 1, "fell": 0, "max_jump_height": 0.0}]
+    (shuffles / "robustness.json").write_text(json.dumps(report))
     code, out, err = run_main(["table", str(tmp_path)])
     assert code == 0, err
     cells = [line.split(" | ")[7] for line in out.splitlines() if line.startswith("| ")][2:]
     assert cells[0].startswith("passes ([report](") and "ckpt_030000000.pt" in cells[0]
     assert cells[1].startswith("fails") and cells[2] == "unreadable report"
-    assert cells[3].startswith("no jump to test")
+    assert cells[3].startswith("no jump to test") and cells[4].startswith("no jump to test")
 
 
 def test_table_marks_unfinished_runs(tmp_path: Path) -> None:

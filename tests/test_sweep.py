@@ -266,8 +266,11 @@ def test_local_grid_runs_skips_what_is_finished_and_resumes_what_was_stopped(tmp
     assert row[7].strip().endswith("of 1")  # robustness: s1's report counts, s2 has none
     assert [row[k].strip().endswith("of 1 (1 run)") for k in (9, 10, 11)] == [True] * 3, row  # pushes, latency
     assert "one leg: 100→50 beats 50 N·m alone" in summary and "unclear (fewer than 2 finished seeds)" in summary
-    config_path = tmp_path / "1leg_ta100_s2" / "config.json"  # as if made by another grid in the same folder
-    config_path.write_text(json.dumps({**json.loads(config_path.read_text()), "curriculum_steps": 1234}))
+    config_path = tmp_path / "1leg_ta100_s2" / "config.json"
+    config = json.loads(config_path.read_text())
+    config_path.write_text(json.dumps({**config, "curriculum_steps": 1234}))  # a plain one-legged run ignores it
+    assert "warning" not in run_sweep("summary", str(tmp_path)).stderr
+    config_path.write_text(json.dumps({**config, "total_timesteps": 2048}))  # as if made by another grid here
     assert "warning: 1leg_ta100 pools finished runs of different lengths" in run_sweep("summary", str(tmp_path)).stderr
 
 
