@@ -846,8 +846,10 @@ def robustness_text(folder: Path) -> str:
         verdict = "passes" if report["passes"] else "fails"
         checkpoint = Path(report["checkpoint"]).name
         nominal = report.get("conditions", {}).get("nominal", {}).get("tests")
-        if nominal and not any(t["num_jumps"] > 0 and t["max_jump_height"] > 0 for t in nominal):
-            verdict = "no jump to test"  # it stands still, or shuffles its feet (evaluate.rises); say what it is
+        import evaluate  # its definition of a test that jumps (the env loads only when a test runs)
+
+        if nominal and not any(evaluate.rises(t) for t in nominal):
+            verdict = "no jump to test"  # it stands still, or shuffles its feet; say what it is
     except (OSError, ValueError, KeyError, TypeError):
         return "unreadable report"
     return f"{verdict} ([report]({(folder / 'robustness.md').as_posix()}), {checkpoint})"
