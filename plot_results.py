@@ -188,8 +188,8 @@ def run_settings(config: dict[str, Any]) -> tuple[tuple[str, str], ...]:
     compare by value: 20 and 20.0 are one setting."""
     if isinstance(config.get("ppo"), dict) and isinstance(config.get("env_config"), dict):
         # the trainer wrote its learning settings and the resolved env apart: compare exactly those, with
-        # the env arguments a run predates at their defaults (as a resumed run keeps them)
-        out = {**config["ppo"], **{k: v for k, v in _full_env_config(config).items() if k != "render_size"}}
+        # the settings and env arguments a run predates at what it ran with (as a resumed run keeps them)
+        out = {**_full_ppo_config(config), **{k: v for k, v in _full_env_config(config).items() if k != "render_size"}}
         out["switch_env_kwargs"] = config.get("switch_env_kwargs", {})  # the reward from the switch on
         return tuple(sorted((k, json.dumps(_canonical(v), sort_keys=True)) for k, v in out.items()))
     # older configs: every flag but those that only say where or how fast a run went
@@ -203,6 +203,14 @@ def run_settings(config: dict[str, Any]) -> tuple[tuple[str, str], ...]:
     if isinstance(env_kwargs, dict):
         out.update(env_kwargs)
     return tuple(sorted((k, json.dumps(_canonical(v), sort_keys=True)) for k, v in out.items()))
+
+
+def _full_ppo_config(config: dict[str, Any]) -> dict[str, Any]:
+    """config.json's ppo settings with every one added since the run was made at what it ran with then."""
+    from ppo_jump import PPO_SETTINGS, SETTINGS_BEFORE_THEY_EXISTED  # here: only configs with a ppo dict need it
+
+    before = {k: v for k, v in SETTINGS_BEFORE_THEY_EXISTED.items() if k in PPO_SETTINGS}
+    return {**before, **config["ppo"]}
 
 
 def _full_env_config(config: dict[str, Any]) -> dict[str, Any]:
