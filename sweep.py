@@ -621,7 +621,8 @@ def jump_test_summary(run_dir: Path) -> str:
     test = last_jump_test(run_dir)
     if test is None:
         return "-"
-    text = (f"{test['max_jump_height']:.3f} m, {test['num_jumps']:.0f} flights, "
+    flights = round(test["num_jumps"])
+    text = (f"{test['max_jump_height']:.3f} m, {flights} flight{'' if flights == 1 else 's'}, "
             f"{'fell' if test['fell'] > 0 else 'no fall'}{', stable' if stable_in_place(test) else ''}")  # fmt: skip
     return f"{text} (at {test['global_step']:,.0f})"
 
