@@ -809,7 +809,8 @@ def claims(results: dict[str, list[RunResult]]) -> list[tuple[str, str, str]]:
                 numbers("1leg_ta50", "1leg_ta100", "1leg_ta150")))  # fmt: skip
     out.append(("one leg: 100→50 beats 50 N·m alone (paper 0.391 vs 0.236 m)",
                 higher(final("1leg_te100_ta50"), final("1leg_ta50")), numbers("1leg_te100_ta50", "1leg_ta50")))
-    out.append(("one leg: 150→50 gains less than 100→50 (paper: +32 % over 50 N·m alone, against 0.236 → 0.391 m, which it calls +39 %)",
+    out.append(("one leg: 150→50 gains less than 100→50 (paper: +32 % over 50 N·m alone, against 0.236 → 0.391 m, "
+                "which it calls +39 %)",
                 higher(final("1leg_te100_ta50"), final("1leg_te150_ta50")),
                 numbers("1leg_te100_ta50", "1leg_te150_ta50")))  # fmt: skip
 
