@@ -440,7 +440,9 @@ def new_figure(pixels: tuple[int, int], dpi: int, nrows: int = 1, ncols: int = 1
 
 def add_footer(fig: Figure, runs: Sequence[Run], extra: str = "") -> None:
     commits = sorted({run.commit[:7] for run in runs})
-    text = f"{len(runs)} run{'s' if len(runs) != 1 else ''} · commit {', '.join(commits)}"
+    # a long list would run off the figure: past four, the count (each run's config.json has its own)
+    made = f"commit {', '.join(commits)}" if len(commits) <= 4 else f"{len(commits)} commits (config.json)"
+    text = f"{len(runs)} run{'s' if len(runs) != 1 else ''} · {made}"
     fig.text(0.005, 0.008, f"{text} · {extra}" if extra else text, fontsize=8, color="0.35")
 
 

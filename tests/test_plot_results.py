@@ -668,3 +668,17 @@ def test_jump_test_text_shows_tilt_and_drift_when_logged() -> None:
 def test_a_smoothing_window_below_one_iteration_is_refused(tmp_path: Path) -> None:
     result = run_cli(str(tmp_path), "--smooth", "0")
     assert result.returncode == 2 and "--smooth must be >= 1" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_the_footer_names_up_to_four_commits_and_counts_more(tmp_path: Path) -> None:
+    runs = []
+    for i in range(6):
+        folder = write_run(tmp_path / f"s{i}", seed=i, iterations=2)
+        config = json.loads((folder / "config.json").read_text())
+        config["git_commit"] = f"{i:07d}" + "f" * 33
+        (folder / "config.json").write_text(json.dumps(config))
+        runs.append(pr.load_run(folder))
+    for n, expected in ((3, "3 runs · commit 0000000, 0000001, 0000002"), (6, "6 runs · 6 commits (config.json)")):
+        fig, _ = pr.new_figure((400, 300), 100)
+        pr.add_footer(fig, runs[:n])
+        assert fig.texts[-1].get_text() == expected
