@@ -105,7 +105,8 @@ MIN_FLIGHTS = 5
 def stability(trace: Trace) -> dict[str, float]:
     """How much the pelvis tilts at the apex of the flights, and how far it turns and wanders over the rollout:
     apex_tilt_deg (the largest |roll| or |pitch| at any flight's apex; 0 without a flight), yaw_drift_deg
-    and horizontal_drift_m (the largest change from the reset)."""
+    and horizontal_drift_m (the largest change from the reset). The yaw is the Euler yaw: past 90° of pitch or
+    roll, on the floor after a fall, it flips by 180°."""
     if trace.pelvis_rpy is None:
         return {"apex_tilt_deg": math.nan, "yaw_drift_deg": math.nan, "horizontal_drift_m": math.nan}
     tilt = 0.0
