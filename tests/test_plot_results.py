@@ -432,7 +432,6 @@ def test_an_env_argument_a_run_predates_counts_at_its_default(tmp_path: Path) ->
     assert {e.variant for e in groups} == {"reset_yaw=0", "reset_yaw=30"}
 
 
-
 def test_a_learning_setting_a_run_predates_counts_at_what_it_ran_with(tmp_path: Path) -> None:
     # made before --exploration and --anneal-lr-to existed, a run ran with independent noise and no floor
     for name, seed, ppo in (("old", 1, {}), ("new", 2, {"exploration": "independent", "anneal_lr_to": 0.0}),
@@ -444,6 +443,7 @@ def test_a_learning_setting_a_run_predates_counts_at_what_it_ran_with(tmp_path: 
     groups = pr.group_runs(pr.load_runs(tmp_path))
     assert sorted(sorted(r.name for r in runs) for runs in groups.values()) == [["mirror"], ["new", "old"]]
     assert {e.variant for e in groups} == {'exploration="independent"', 'exploration="mirror"'}
+
 
 def test_same_limits_with_another_stage_length_get_their_own_label(tmp_path: Path) -> None:
     for name, steps in (("a", 3 * M), ("b", 3 * M), ("c", 10 * M)):
