@@ -791,8 +791,11 @@ def claims(results: dict[str, list[RunResult]]) -> list[tuple[str, str, str]]:
     def final(e: str) -> list[float]:
         return [r.final for r in results.get(e, []) if r.finished]
 
-    def numbers(*es: str) -> str:
-        return "; ".join(f"{e}: {mean_std(final(e))} (n={len(final(e))})" for e in es)
+    def numbers(*es: str) -> str:  # the heights decide; the falls are beside them, for the reader
+        def fell(e: str) -> int:
+            return sum(r.fell for r in results.get(e, []) if r.finished)
+
+        return "; ".join(f"{e}: {mean_std(final(e))} (n={len(final(e))}, {fell(e)} fell)" for e in es)
 
     out = []
     v1, v2 = higher(final("1leg_ta100"), final("1leg_ta50")), higher(final("1leg_ta150"), final("1leg_ta100"))
@@ -883,8 +886,8 @@ def summary_markdown(out_dir: Path) -> str:
             + f"{mean_std([r.minutes for r in done], ' min', '.0f')} | "
             f"{plot_results.PAPER_RESULTS.get((legs, t_e, t_a), '-')} |"
         )
-    lines += ["", "| the paper's claim | verdict | final jump test, mean ± std over finished seeds |",
-              "| --- | --- | --- |"]  # fmt: skip
+    lines += ["", "| the paper's claim | verdict | final jump test, mean ± std over finished seeds "
+                  "(n, how many fell) |", "| --- | --- | --- |"]  # fmt: skip
     lines += [f"| {c} | {v} | {n} |" for c, v, n in claims(results)]
     return "\n".join(lines)
 

@@ -118,6 +118,16 @@ def test_claim_verdicts_need_every_seed_on_one_side():
     assert sweep.claims(results)[3][1] == "unclear (fewer than 2 finished seeds)"
 
 
+def test_claim_numbers_say_how_many_final_tests_fell_beside_the_heights():
+    """A verdict compares heights only; the falls of the seeds' final jump tests are shown beside them."""
+    results = {e: [result(e, s, h) for s, h in ((1, 0.49), (2, 0.50), (3, 0.47))]
+               for e in ("1leg_te100_ta50", "1leg_te150_ta50")}  # fmt: skip
+    results["1leg_te150_ta50"][1].fell = results["1leg_te150_ta50"][2].fell = True
+    claim, verdict, numbers = sweep.claims(results)[2]
+    assert claim.startswith("one leg: 150→50 gains less") and verdict == "unclear (the seeds overlap)"
+    assert numbers == "1leg_te100_ta50: 0.487 ± 0.015 m (n=3, 0 fell); 1leg_te150_ta50: 0.487 ± 0.015 m (n=3, 2 fell)"
+
+
 def test_two_launchers_of_one_folder_keep_each_others_job_records(tmp_path):
     mine = sweep.read_jobs(tmp_path)  # this launcher reads the (empty) records ...
     sweep.write_jobs(tmp_path, {"1leg_ta50_s1": {"launcher": "local", "launcher_pid": 1}}, ["1leg_ta50_s1"])  # another
