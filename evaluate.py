@@ -125,7 +125,8 @@ def stability(trace: Trace) -> dict[str, float]:
 def describe_jump_test(result: dict[str, float]) -> str:
     """One line: height, flights, fall, and the pelvis' tilt and drift."""
     fell = "fell" if result["fell"] else "did not fall"
-    line = f"max jump height {result['max_jump_height']:.3f} m, {result['num_jumps']} jumps, {fell}"
+    flights = f"{result['num_jumps']} flight" + ("" if result["num_jumps"] == 1 else "s")
+    line = f"max jump height {result['max_jump_height']:.3f} m, {flights}, {fell}"
     if not math.isnan(result.get("apex_tilt_deg", math.nan)):
         verdict = "a stable jump in place" if jumps_stably(result) else "not a stable jump in place"
         line += (f"; pelvis tilt at apex {result['apex_tilt_deg']:.0f} deg, yaw drift {result['yaw_drift_deg']:.0f} "

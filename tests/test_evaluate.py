@@ -420,3 +420,11 @@ def test_the_report_of_a_robot_that_does_not_rise_says_so_and_compares_no_height
     conditions["nominal"]["tests"] = [test(0.2), test(0.0, 0)]  # one seed jumps: its own height is compared
     text = evaluate.report_markdown(report, "python evaluate.py robustness ckpt.pt", "abc")
     assert "| nominal | 0.000 to 0.200 | +0.0 % |" in text and "nothing to test" not in text
+
+
+def test_a_jump_test_is_described_in_flights():
+    """The counted stretches in the air are flights (a landing ends each), one or several."""
+    one = {"max_jump_height": 0.366, "num_jumps": 1, "fell": 1}
+    assert evaluate.describe_jump_test(one) == "max jump height 0.366 m, 1 flight, fell"
+    many = {**one, "num_jumps": 31, "fell": 0, "apex_tilt_deg": 17.0, "yaw_drift_deg": 0.0, "horizontal_drift_m": 14.8}
+    assert evaluate.describe_jump_test(many).startswith("max jump height 0.366 m, 31 flights, did not fall; pelvis")
