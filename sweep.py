@@ -788,14 +788,15 @@ def higher(a: list[float], b: list[float]) -> str:
 def claims(results: dict[str, list[RunResult]]) -> list[tuple[str, str, str]]:
     """(claim, verdict, the numbers behind it) for the paper's four comparisons (Sect. 5)."""
 
+    def done(e: str) -> list[RunResult]:
+        return [r for r in results.get(e, []) if r.finished]
+
     def final(e: str) -> list[float]:
-        return [r.final for r in results.get(e, []) if r.finished]
+        return [r.final for r in done(e)]
 
     def numbers(*es: str) -> str:  # the heights decide; the falls are beside them, for the reader
-        def fell(e: str) -> int:
-            return sum(r.fell for r in results.get(e, []) if r.finished)
-
-        return "; ".join(f"{e}: {mean_std(final(e))} (n={len(final(e))}, {fell(e)} fell)" for e in es)
+        return "; ".join(f"{e}: {mean_std(final(e))} (n={len(done(e))}, {sum(r.fell for r in done(e))} fell)"
+                         for e in es)
 
     out = []
     v1, v2 = higher(final("1leg_ta100"), final("1leg_ta50")), higher(final("1leg_ta150"), final("1leg_ta100"))
@@ -818,7 +819,7 @@ def claims(results: dict[str, list[RunResult]]) -> list[tuple[str, str, str]]:
                 numbers("1leg_te100_ta50", "1leg_te150_ta50")))  # fmt: skip
 
     def stable(e: str) -> tuple[int, int]:
-        rs = [r for r in results.get(e, []) if r.finished and r.jumps_stably is not None]
+        rs = [r for r in done(e) if r.jumps_stably is not None]
         return sum(bool(r.jumps_stably) for r in rs), len(rs)
 
     (k1, n1), others = stable("2leg_te100_ta50"), [stable("2leg_ta50"), stable("2leg_te150_ta50")]
