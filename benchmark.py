@@ -30,8 +30,9 @@ import torch
 import tyro
 
 import ppo_jump
-from evaluate import open_loop_jump
+from jumptest import open_loop_jump
 from ranger_env import SCRIPTED_JUMPS, STANDING_POSE_DEG, RangerJumpEnv, scripted_jump
+from runfolder import git_commit
 
 
 @dataclass
@@ -318,7 +319,7 @@ def main() -> None:
                 for legs, limit in ((1, 50.0), (1, 100.0), (1, 150.0), (2, 100.0)):
                     print(f"{jump:6s} {legs} leg(s) {limit:3.0f} N·m: " + convergence_row(legs, limit, jump, extra))
     if args.only in ("all", "throughput"):
-        print(f"\n== training throughput against the ceiling (git {ppo_jump.git_commit()[:12]}, "
+        print(f"\n== training throughput against the ceiling (git {git_commit()[:12]}, "
               f"{time.strftime('%Y-%m-%d')}) ==")  # fmt: skip
         print("(targets: training end to end >= 85 % of the ceiling for one leg, >= 80 % for two legs)")
         for legs in (1, 2):

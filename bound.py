@@ -43,7 +43,10 @@ from typing import Annotated, Any
 import numpy as np
 import tyro
 
+from jumptest import find_flights, rollout, save_gif
 from ranger_env import STANDING_POSE_DEG, RangerJumpEnv
+from runfolder import git_commit
+from settings import UsageError, parse_env_kwargs, resolve_run_config
 
 # name -> (low, high) of each parameter; angles in degrees of (HFE, KFE, APD), inside the joint
 # limits (HFE and APD +-50, KFE -110..10), shares of T_max, times in seconds. Both legs of the
@@ -107,7 +110,7 @@ def jump_action(env: RangerJumpEnv, p: dict[str, float], t: float) -> np.ndarray
 
 
 class OpenLoopJump:
-    """The jump as a policy for evaluate.rollout: act(obs) ignores obs and keeps its own clock (one
+    """The jump as a policy for jumptest.rollout: act(obs) ignores obs and keeps its own clock (one
     call per control step); rollout calls reset() at the start of every rollout."""
 
     def __init__(self, env: RangerJumpEnv, p: dict[str, float]) -> None:
@@ -124,7 +127,7 @@ class OpenLoopJump:
 
 class SequenceJump:
     """A jump as a list of actions, one per control step (the last one held), as a policy for
-    evaluate.rollout."""
+    jumptest.rollout."""
 
     def __init__(self, actions: Any) -> None:
         self.actions, self.k = np.asarray(actions, dtype=np.float64), 0
@@ -156,7 +159,6 @@ def evaluate_jump(jump: dict[str, float] | Any, legs: int, torque_limit: float, 
                   seed: int = 0) -> dict[str, float]:  # fmt: skip
     """Apex of the first flight that rises above the start [m] (a drop into a crouch with the feet off
     the ground is not a jump), whether it landed without a fall within the window, and the score."""
-    from evaluate import find_flights, rollout
 
     env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_config)
     trace = rollout(env, jump_policy(env, jump), window_steps(env), seed)
@@ -181,12 +183,9 @@ def optimise(legs: int, torque_limit: float, env_config: dict[str, Any], seed: i
 
 def start_policy(checkpoint: str | Path, legs: int):
     """The policy of a --start-from checkpoint, once it is known to be one of this robot (else UsageError)."""
-    import ppo_jump
+    import ppo_jump  # here: torch loads only for --start-from, not in every optimiser process
 
-    try:
-        act, cfg = ppo_jump.load_policy(Path(checkpoint))
-    except ppo_jump.UsageError as e:
-        raise UsageError(str(e)) from None
+    act, cfg = ppo_jump.load_policy(Path(checkpoint))
     if cfg["legs"] != legs:
         raise UsageError(f"--start-from {checkpoint} is a policy of the {cfg['legs']}-legged robot, "
                          f"not of {legs} leg(s)")
@@ -196,7 +195,6 @@ def start_policy(checkpoint: str | Path, legs: int):
 def policy_actions(checkpoint: str | Path, legs: int, torque_limit: float, env_config: dict[str, Any]) -> np.ndarray:
     """The actions a trained policy takes from reset seed 0 in this env, one per control step of the
     window (clipped to the action space, as the env clips them; after a fall, its last action held)."""
-    from evaluate import rollout
 
     act = start_policy(checkpoint, legs)
     env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_config)
@@ -308,11 +306,10 @@ def load_bound(path: str | Path) -> dict[str, Any]:
         _ = data["legs"], data["torque_limit"], data["env_config"], saved_jump(data)
     except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as e:
         raise UsageError(f"{path} is not a bound.py trajectory (.json) ({type(e).__name__})") from None
+    # the env it was optimised in, with the settings it predates at their defaults (as a run's config.json)
+    data["env_config"] = resolve_run_config({"legs": data["legs"], "t_a": data["torque_limit"],
+                                             "env_config": data["env_config"]})["env_config"]  # fmt: skip
     return data
-
-
-class UsageError(Exception):
-    """A mistake of the user's: printed as one line, exit code 2."""
 
 
 # ============================================================================ command line
@@ -340,7 +337,7 @@ class OptimiseArgs:
     jobs: int = 1
     """restarts run in parallel processes"""
     env_kwargs: str = "{}"
-    """JSON object of RangerJumpEnv arguments that differ from the defaults (as ppo_jump.py's)"""
+    """JSON object of RangerJumpEnv settings (ranger_env.EnvConfig fields) that differ from the defaults"""
     out_dir: Path = Path("runs/bounds")
     """where bound_<legs>leg_<limit>.json is written (results/bounds holds the project's own; plot_results.py
     reads FOLDER/bounds)"""
@@ -367,27 +364,22 @@ class SummaryArgs:
 
 
 def env_config_for(legs: int, torque_limit: float, env_kwargs: str) -> dict[str, Any]:
-    """Every RangerJumpEnv argument, resolved, as ppo_jump.py records it for a run."""
-    import ppo_jump
-
-    try:
-        return ppo_jump.full_env_config(legs, torque_limit, ppo_jump.parse_env_kwargs(env_kwargs))
-    except ppo_jump.UsageError as e:
-        raise UsageError(str(e)) from None
+    """Every RangerJumpEnv setting, resolved (settings.resolve_run_config): the defaults with `env_kwargs` on top
+    (no per-robot training options: an open-loop jump is not trained)."""
+    return resolve_run_config({"legs": legs, "t_a": torque_limit, "env_config": parse_env_kwargs(env_kwargs)})[
+        "env_config"
+    ]
 
 
 def physics_of(env_config: dict[str, Any]) -> dict[str, Any]:
-    """The settings that move the robot: a jump's apex does not depend on the reward's constants. An
-    argument the file predates is filled in with today's default (every argument was added with a
-    default that leaves the robot as it was)."""
-    from ranger_env import REWARD_ARGS, resolved_config
+    """The settings that move the robot (of a resolved env config: load_bound's, env_config_for's): a jump's apex
+    does not depend on the reward's constants."""
+    from ranger_env import REWARD_ARGS
 
-    return {k: v for k, v in resolved_config(env_config).items() if k not in REWARD_ARGS}
+    return {k: v for k, v in env_config.items() if k not in REWARD_ARGS}
 
 
 def run_optimise(args: OptimiseArgs) -> int:
-    import ppo_jump
-
     if args.legs not in (1, 2):
         raise UsageError(f"--legs must be 1 or 2, got {args.legs}")
     if not (math.isfinite(args.torque_limit) and args.torque_limit > 0):
@@ -407,7 +399,7 @@ def run_optimise(args: OptimiseArgs) -> int:
             raise UsageError(f"--start-from: checkpoint {ckpt} does not exist")
         start_policy(ckpt, args.legs)  # before any restart runs: a wrong file costs seconds, not the restarts
     env_config = env_config_for(args.legs, args.torque_limit, args.env_kwargs)
-    commit = ppo_jump.git_commit()  # the code that runs, not the one there at the end
+    commit = git_commit()  # the code that runs, not the one there at the end
     path = bound_path(args.out_dir, args.legs, args.torque_limit)
     previous: dict[str, Any] = {"restarts": [], "command": [], "wall_seconds": 0.0}
     if args.more and path.exists():
@@ -491,7 +483,6 @@ def run_replay(args: ReplayArgs) -> int:
         rel = res["apex"] / data["apex"] - 1 if data["apex"] > 0 else math.nan
         print(f"{name}: apex {res['apex']:.3f} m ({rel:+.1%}), {'landed' if res['landed'] else 'did NOT land'}")
     if args.gif:
-        from evaluate import rollout, save_gif
 
         env = RangerJumpEnv(legs=data["legs"], torque_limit=data["torque_limit"], render_mode="rgb_array",
                             **data["env_config"])  # fmt: skip

@@ -5,6 +5,10 @@
     python plot_results.py table results/              # a Markdown table of the runs, for README
 
 Input: `FOLDER` is one run folder, or a folder whose children (or grandchildren) are run folders.
+Folders named archive, exploration, probes or bounds below `FOLDER` are skipped (superseded runs,
+searches for defaults, diagnostics, open-loop bounds: not the reference runs), so that
+`python plot_results.py results/` draws the seed grid in results/grid alone; `--include-archived`
+reads them too, and a `FOLDER` that is itself one of them (`results/exploration`) is read whole.
 A run folder holds `config.json` (at least "legs" and "t_a"; also "t_e", "curriculum_steps",
 "seed", "run_name", "git_commit"), `train.csv` (one row per PPO iteration) and `eval.csv` (one row
 per checkpoint's 30-second jump test at T_A). Either CSV may be missing, header-only, or still
@@ -56,9 +60,13 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from settings import PPO_SETTINGS, REMOVED_ENV_OPTIONS, UsageError, resolve_run_config
+
 CONFIG_FILE, TRAIN_FILE, EVAL_FILE = "config.json", "train.csv", "eval.csv"
 FIGURE_FORMATS = ("png", "pdf")
-DEFAULT_EXCLUDE = ("archive", "exploration", "grid")  # results/ subfolders that are not the reference runs
+# Folders below FOLDER that do not hold the reference runs (results/grid): skipped unless --include-archived,
+# or unless FOLDER itself is one of them. bounds/ is still read for the open-loop bounds, just not as runs.
+NOT_REFERENCE_RUNS = ("archive", "exploration", "probes", "bounds")
 # Pixel sizes of the saved PNGs (width, height) and their dpi; the PDFs have the same inch size.
 FIG6_PIXELS, FIG6_DPI = (960, 660), 150
 TRAIN_PIXELS, TRAIN_DPI = (1500, 840), 100
@@ -78,8 +86,7 @@ BAND_TEXT = {"minmax": "shaded: min–max over seeds", "std": "shaded: mean ± 1
 Table = dict[str, np.ndarray]
 
 
-class InputError(Exception):
-    """Bad input the user can fix; reported as one line, exit code 2."""
+InputError = UsageError  # bad input the user can fix: one line, exit code 2 (the project's one error type)
 
 
 def note(message: str) -> None:
@@ -105,9 +112,16 @@ def read_csv_table(path: Path) -> Table:
     A missing file gives an empty table. Non-numeric cells become NaN, rows without a
     global_step are dropped, and so is a partial last row of a file that is still being written.
     """
-    if not path.is_file():
+    packed = path.with_name(path.name + ".xz")  # a finished run's train.csv, packed for the repository
+    if not path.is_file() and packed.is_file():
+        import lzma
+
+        text = lzma.open(packed, "rt", encoding="utf-8", errors="replace").read()
+    elif path.is_file():
+        text = path.read_text(encoding="utf-8", errors="replace")
+    else:
         return {}
-    lines = path.read_text(encoding="utf-8", errors="replace").splitlines(keepends=True)
+    lines = text.splitlines(keepends=True)
     if lines and not lines[-1].endswith(("\n", "\r")):
         lines.pop()  # csv.writer ends every row with a newline: this one is cut off mid-write
     try:
@@ -207,18 +221,22 @@ def run_settings(config: dict[str, Any]) -> tuple[tuple[str, str], ...]:
 
 def _full_ppo_config(config: dict[str, Any]) -> dict[str, Any]:
     """config.json's ppo settings with every one added since the run was made at what it ran with then."""
-    from ppo_jump import PPO_SETTINGS, SETTINGS_BEFORE_THEY_EXISTED  # here: only configs with a ppo dict need it
-
-    before = {k: v for k, v in SETTINGS_BEFORE_THEY_EXISTED.items() if k in PPO_SETTINGS}
+    before = {k: v for k, v in PREDATED_PPO.items() if k in PPO_SETTINGS}
     return {**before, **config["ppo"]}
 
 
-def _full_env_config(config: dict[str, Any]) -> dict[str, Any]:
-    """config.json's env_config with every env argument added since the run was made at its default."""
-    from ranger_env import NOT_ENV_KWARGS, resolved_config  # here: only configs with an env_config need it
+# What runs made before a learning setting existed ran with (archived runs): they count as that, not today's default.
+PREDATED_PPO = {"anneal_lr_to": 0.0, "exploration": "independent", "symmetric_policy": False}
 
-    full = resolved_config({**config["env_config"], "legs": config.get("legs", 1)})
-    return {k: v for k, v in full.items() if k not in NOT_ENV_KWARGS}
+
+def _full_env_config(config: dict[str, Any]) -> dict[str, Any]:
+    """config.json's env_config with every env argument added since the run was made at its default; an option
+    since removed (which a replay refuses) stays a setting of its run where it was on, so that such a run is its
+    own experiment."""
+    env = config["env_config"]
+    removed = {k: env[k] for k, off in REMOVED_ENV_OPTIONS.items() if env.get(k, off) != off}
+    kept = {k: v for k, v in env.items() if k not in REMOVED_ENV_OPTIONS}
+    return {**resolve_run_config({"legs": config.get("legs", 1), "env_config": kept})["env_config"], **removed}
 
 
 def _number(config: dict[str, Any], key: str) -> float:
@@ -265,22 +283,34 @@ def _subfolders(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
 
 
+def skipped_folders(root: Path, exclude: Sequence[str] = (), include_archived: bool = False) -> tuple[str, ...]:
+    """Names or glob patterns of the folders below `root` to leave out: `exclude`, and the folders that do
+    not hold reference runs (NOT_REFERENCE_RUNS) unless `include_archived` or `root` is itself one of them."""
+    if include_archived or root.resolve().name in NOT_REFERENCE_RUNS:
+        return tuple(exclude)
+    return (*NOT_REFERENCE_RUNS, *exclude)
+
+
 def find_run_folders(root: Path, skip: Path | None = None, exclude: Sequence[str] = ()) -> list[Path]:
     """`root` itself if it is a run, else run folders one or two levels below it.
 
-    `exclude`: names or glob patterns of `root`'s subfolders to leave out.
+    `exclude`: names or glob patterns of folders below `root` (children or grandchildren) to leave out.
     """
     if (root / CONFIG_FILE).exists():
         return [root]
     skip = skip.resolve() if skip is not None else None
+
+    def left_out(folder: Path) -> bool:
+        return folder.resolve() == skip or any(fnmatch.fnmatchcase(folder.name, pattern) for pattern in exclude)
+
     found = []
     for child in _subfolders(root):
-        if child.resolve() == skip or any(fnmatch.fnmatchcase(child.name, pattern) for pattern in exclude):
+        if left_out(child):
             continue
         if (child / CONFIG_FILE).exists():
             found.append(child)
             continue
-        nested = [g for g in _subfolders(child) if (g / CONFIG_FILE).exists()]
+        nested = [g for g in _subfolders(child) if (g / CONFIG_FILE).exists() and not left_out(g)]
         if not nested:
             note(f"skipping {child}: not a run folder (no {CONFIG_FILE})")
         found.extend(nested)
@@ -741,7 +771,9 @@ def training_stems(runs: Sequence[Run], root: Path) -> list[str]:
 class PlotArgs:
     """Plot paper Fig. 6 (jump height vs steps) and per-run training curves from CSV logs.
 
-    FOLDER is a run folder or a folder with run folders one or two levels down. Writes
+    FOLDER is a run folder or a folder with run folders one or two levels down; folders named archive,
+    exploration, probes or bounds below it are skipped (see --include-archived), so `results/` draws the
+    seed grid in results/grid alone. Writes
     fig6a_one_leg_torque_limits, fig6b_one_leg_curriculum, fig6c_two_leg_curriculum and
     train_<run folder>, as PNG and PDF. For a Markdown table of the runs, see
     `python plot_results.py table --help`; for a filmstrip of one jump from a checkpoint,
@@ -758,10 +790,12 @@ class PlotArgs:
     """moving-average window for training curves, in PPO iterations (1: no smoothing)"""
     training_figures: bool = True
     """also draw one training-curve figure per run"""
-    exclude: tuple[str, ...] = DEFAULT_EXCLUDE
-    """subfolders of FOLDER to leave out, by name or glob pattern; default: the superseded runs in archive/,
-    the exploration runs in exploration/ and the seed grid in grid/ (plot it on its own: FOLDER/grid; pass
-    --exclude with nothing after it to include them all)"""
+    exclude: tuple[str, ...] = ()
+    """more folders below FOLDER to leave out, by name or glob pattern (e.g. --exclude 'extra*')"""
+    include_archived: bool = False
+    """also read the runs in folders named archive, exploration, probes or bounds below FOLDER, which are
+    skipped by default (superseded runs and searches, not the reference runs in results/grid); a FOLDER
+    that is itself one of them is read whole anyway"""
 
 
 def plot_folder(args: PlotArgs) -> int:
@@ -774,7 +808,7 @@ def plot_folder(args: PlotArgs) -> int:
     if args.smooth < 1:
         raise InputError(f"--smooth must be >= 1 PPO iteration (1: no smoothing), got {args.smooth}")
     out_dir = args.out if args.out is not None else root / "figures"
-    runs = load_runs(root, skip=out_dir, exclude=args.exclude)
+    runs = load_runs(root, skip=out_dir, exclude=skipped_folders(root, args.exclude, args.include_archived))
     if not runs:
         raise InputError(f"nothing to plot: no run folders (with a readable {CONFIG_FILE}) in {root}")
     groups = group_runs(runs)
@@ -873,8 +907,8 @@ def bound_text(height: float, legs: int, t_a: float, bounds: dict[tuple[int, flo
 
 
 # Flags that say where or how fast a run ran, not what it learned: a resume that changes only these
-# (or adds --resume) is the same experiment. Each takes one value. The value-taking ones of ppo_jump.py's
-# RUN_ONLY_FLAGS (kept by hand: importing it would load torch into this log reader), and --save-every.
+# (or adds --resume) is the same experiment. Each takes one value: the value-taking ones of
+# settings.RUN_ONLY_FLAGS, and --save-every.
 PLACE_FLAGS = ("--cpus", "--env-groups", "--num-workers", "--update-threads", "--results-dir", "--run-name",
                "--save-every")  # fmt: skip
 
@@ -953,20 +987,24 @@ def run_table(runs: Sequence[Run], root: Path) -> str:
 
 @dataclass
 class TableArgs:
-    """Print a Markdown table of the runs in FOLDER: command, seed, steps, wall time, jump tests."""
+    """Print a Markdown table of the runs in FOLDER: command, seed, steps, wall time, jump tests.
+
+    Folders named archive, exploration, probes or bounds below FOLDER are skipped (see --include-archived)."""
 
     folder: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="FOLDER")]
     """results folder to scan (one run, or run folders up to two levels below it)"""
-    exclude: tuple[str, ...] = DEFAULT_EXCLUDE
-    """subfolders of FOLDER to leave out, by name or glob pattern; default: the superseded runs in archive/,
-    the exploration runs in exploration/ and the seed grid in grid/ (plot it on its own: FOLDER/grid; pass
-    --exclude with nothing after it to include them all)"""
+    exclude: tuple[str, ...] = ()
+    """more folders below FOLDER to leave out, by name or glob pattern (e.g. --exclude 'extra*')"""
+    include_archived: bool = False
+    """also read the runs in folders named archive, exploration, probes or bounds below FOLDER, which are
+    skipped by default (superseded runs and searches, not the reference runs in results/grid); a FOLDER
+    that is itself one of them is read whole anyway"""
 
 
 def print_table(args: TableArgs) -> int:
     if not args.folder.is_dir():
         raise InputError(f"{args.folder} is not a folder")
-    runs = load_runs(args.folder, exclude=args.exclude)
+    runs = load_runs(args.folder, exclude=skipped_folders(args.folder, args.exclude, args.include_archived))
     if not runs:
         raise InputError(f"no run folders (with a readable {CONFIG_FILE}) in {args.folder}")
     print(run_table(sorted(runs, key=lambda r: str(r.folder)), args.folder))

@@ -6,12 +6,13 @@ and `RangerJump2Leg-v0` (3-D, 8 joints). The class docstring is the spec.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
-import inspect
 import math
 import os
 import sys
 import time
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -162,13 +163,11 @@ _ARG_RULES = {
     "spot_radius": (lambda v: v is None or (_finite(v) and v > 0), "None (no gate) or a finite number > 0 [m]"),
     "drift_max": (lambda v: v is None or (_finite(v) and v > 0), "None (no gate) or a finite number > 0 [m/s]"),
     "soft_gates": (lambda v: isinstance(v, (bool, np.bool_)), "True or False"),
-    "soft_yaw": (lambda v: isinstance(v, (bool, np.bool_)), "True or False"),
     "p_fall": (lambda v: v is None or (_finite(v) and v >= 0), "None (the robot's default) or a finite number >= 0"),
     "h_min": (lambda v: _finite(v) and v < 0, "a finite number < 0 [m]"),
     "h_kmin": (lambda v: _finite(v) and v >= 0, "a finite number >= 0 [m]"),
     "init_pose_deg": (_reals(3, lambda x: True), "3 finite angles (HFE, KFE, APD) [deg]"),
     "reset_noise": (lambda v: _finite(v) and v >= 0, "a finite number >= 0 [rad]"),
-    "reset_drop_height": (lambda v: _finite(v) and 0 <= v <= 1, "a finite number in [0, 1] [m]"),
     "reset_yaw": (lambda v: _finite(v) and 0 <= v <= 180, "a number in [0, 180] [deg]"),
     "solver_iterations": (lambda v: _int(v) and v > 0, "an int > 0"),
     "max_joint_velocity": (lambda v: _finite(v) and v > 0, "a finite number > 0 [rad/s]"),
@@ -229,7 +228,7 @@ ROBOT_DEFAULTS = {1: {"h_stimulus": 0.05, "p_fall": 100.0}, 2: {"h_stimulus": -0
 # The reward constants, which may change between two steps (set_reward_args): a reward that tightens at
 # a curriculum switch (ppo_jump.py --switch-env-kwargs).
 REWARD_ARGS = ("k_h", "h_stimulus", "h_penalty", "v_max", "yaw_max", "spot_radius", "drift_max", "soft_gates",
-               "soft_yaw", "k_a", "p_fall")
+               "k_a", "p_fall")
 # What a switch may change: the reward, and how long an episode lasts (a task that tightens to jumping in
 # place for as long as a jump test).
 SWITCH_ARGS = (*REWARD_ARGS, "max_episode_seconds")
@@ -265,8 +264,7 @@ SPOT_OBS_CLIP = 1.0
 def resolved_config(args: dict[str, Any]) -> dict[str, Any]:
     """Every argument of RangerJumpEnv, defaults filled in (those of `ROBOT_DEFAULTS` for the robot of
     `args["legs"]`), as JSON values (tuples become lists)."""
-    full = {n: p.default for n, p in inspect.signature(RangerJumpEnv.__init__).parameters.items() if n != "self"}
-    full.update(args)
+    full = {"legs": 1, "torque_limit": 50.0, "render_mode": None, **dataclasses.asdict(EnvConfig()), **args}
     for name, value in ROBOT_DEFAULTS.get(full["legs"], ROBOT_DEFAULTS[1]).items():
         if full[name] is None:
             full[name] = value
@@ -274,13 +272,15 @@ def resolved_config(args: dict[str, Any]) -> dict[str, Any]:
 
 
 ENV_ARGS = tuple(_ARG_RULES)
+ENV_SETTINGS = tuple(a for a in ENV_ARGS if a not in ("legs", "torque_limit", "render_mode"))  # EnvConfig's fields
 # Arguments the trainer and the jump test set themselves: a run's recorded env config leaves them out.
 NOT_ENV_KWARGS = ("legs", "torque_limit", "render_mode")
 
-# Options that belong to training only: a jump test (evaluate.py) starts every robot standing, on the nominal
-# dynamics, with exact sensors and no pushes (unless the test itself asks for other settings). action_delay is
-# not among them: a latency is the robot's, and its jump tests have it too.
-TEST_START = {"reset_drop_height": 0.0, "reset_yaw": 0.0, "randomize_dynamics": 0.0, "obs_noise": 0.0,
+# What a jump test (jumptest.jump_test_env) undoes of a run's env: it starts every robot standing, facing d, on the
+# nominal dynamics, with exact sensors and no pushes (unless the test itself asks for other settings). Training
+# takes only randomize_dynamics of these (settings.PROBE_ONLY refuses the rest). action_delay is not among them:
+# a latency is the robot's, and its jump tests have it too.
+TEST_START = {"reset_yaw": 0.0, "randomize_dynamics": 0.0, "obs_noise": 0.0,
               "push_force": 0.0}
 
 
@@ -294,6 +294,61 @@ def to_heading_frame(orn: np.ndarray, ang: np.ndarray, yaw: float) -> tuple[np.n
     q = np.stack([cz * x - sz * y, cz * y + sz * x, cz * z + sz * w, cz * w - sz * z], 1)
     wx, wy, wz = ang.T
     return q, np.stack([c * wx + s * wy, -s * wx + c * wy, wz], 1)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Every setting of RangerJumpEnv beside the robot (legs), the torque limit T_max and the render mode, in
+    four groups; each is described in RangerJumpEnv's Arguments table. `RangerJumpEnv(legs, torque_limit,
+    config=EnvConfig(...))`, or keywords that override the config, e.g. `RangerJumpEnv(1, 100, physics_hz=4000)`.
+    A run's config.json keeps them all (`env_config`), so that a checkpoint replays in the env it was trained in."""
+
+    # --- the paper's task (Sect. 4): controller gains and rates, reward eqs. (3)-(6) and (9), fall, start
+    kp: tuple[float, float, float, float] = (300.0, 300.0, 300.0, 300.0)
+    kd: tuple[float, float, float, float] = (5.0, 5.0, 5.0, 5.0)
+    control_hz: int = 50
+    max_episode_seconds: float = 10.0
+    k_h: float = 100.0
+    h_stimulus: float | None = None
+    h_penalty: float = -0.20
+    v_max: float = 1.0
+    k_a: float = 0.05
+    p_fall: float | None = None
+    h_min: float = -0.60
+    h_kmin: float = 0.15
+    init_pose_deg: tuple[float, float, float] = STANDING_POSE_DEG
+    reset_noise: float = 0.02
+    normalize_torque_obs: bool = True
+
+    # --- physics fidelity: the solve and the actuator, chosen so that the jumps converge (see the class docstring)
+    physics_hz: int = 1000
+    solver_iterations: int = 10
+    max_joint_velocity: float = 200.0
+    motor_no_load_speed: float | None = 30.0
+    rotor_inertia: tuple[float, float, float, float] = (0.02, 0.02, 0.02, 0.02)
+
+    # --- the world and robustness: what a robustness report perturbs, and training's randomised dynamics
+    friction: float = 1.0
+    mass_scale: float = 1.0
+    motor_strength: float = 1.0
+    randomize_dynamics: float = 0.0
+    obs_noise: float = 0.0
+    push_force: float = 0.0
+    push_interval: float = 2.0
+    action_delay: float = 0.0
+    reset_yaw: float = 0.0
+
+    # --- jumping in place: the two-legged options beyond the paper (reward gates, what the policy observes)
+    yaw_max: float | None = None
+    spot_radius: float | None = None
+    drift_max: float | None = None
+    soft_gates: bool = False
+    heading_frame: bool = False
+    theta_d_clip: float | None = None
+    observe_spot: bool = False
+
+    # --- rendering
+    render_size: tuple[int, int] = (480, 360)
 
 
 class RangerJumpEnv(gym.Env):
@@ -378,8 +433,7 @@ class RangerJumpEnv(gym.Env):
       height reward but scale it, by spot_radius / distance and drift_max / drift beyond them, so
       that a robot far outside them is still paid more for drifting less (and they no longer
       withhold the penalty below h_penalty, which the v_max gate and a hard yaw gate still do:
-      the whole height term is 0 while either is closed). With `soft_yaw`, the facing gate likewise scales it, by
-      yaw_max / |theta_d| beyond yaw_max: a turned robot is paid more the more it turns back.
+      the whole height term is 0 while either is closed).
       (The paper writes K_h twice, in eqs. (4) and (9); we apply it once.)
     - `set_reward_args(**changes)` changes these constants (`REWARD_ARGS`), and the episode's time limit
       (`max_episode_seconds`), between two steps.
@@ -389,9 +443,8 @@ class RangerJumpEnv(gym.Env):
     ## Starting State
     The standing pose `init_pose_deg` (HFE, KFE, APD; HAA 0) with the feet flat on the ground,
     every joint angle perturbed by U(-reset_noise, reset_noise) rad from `self.np_random`,
-    zero velocity. h = 0 in the unperturbed pose. With `reset_drop_height` > 0 the robot then
-    starts U(0, reset_drop_height) m higher, at rest, and with `reset_yaw` > 0 (two legs) its pelvis
-    faces U(-reset_yaw, reset_yaw) degrees away from d (`TEST_START` undoes both for jump tests).
+    zero velocity. h = 0 in the unperturbed pose. With `reset_yaw` > 0 (two legs) its pelvis
+    faces U(-reset_yaw, reset_yaw) degrees away from d (a probe: evaluate.py jump-test --start-yaw).
 
     ## Episode End
     Termination (a fall, eq. (6)): h < h_min, or a knee (KFE joint) lower than h_kmin above the
@@ -405,6 +458,9 @@ class RangerJumpEnv(gym.Env):
     `reward_fall`.
 
     ## Arguments
+    `RangerJumpEnv(legs, torque_limit, render_mode, config=EnvConfig(...), **settings)`: every row below but the
+    first three is a field of `EnvConfig` (grouped there: the paper's task, physics fidelity, the world and
+    robustness, jumping in place), and a keyword overrides the config's value.
     | argument | default | meaning |
     |---|---|---|
     | legs | 1 | 1 (planar) or 2 (3-D) |
@@ -430,7 +486,6 @@ class RangerJumpEnv(gym.Env):
     |           |      | None: no gate, the paper's reward |
     | soft_gates | False | the spot and drift gates scale r_height (by spot_radius / distance, drift_max / |
     |            |       | drift) instead of withholding it |
-    | soft_yaw | False | the facing gate scales r_height (by yaw_max / abs(theta_d)) instead of withholding it |
     | k_a | 0.05 | pelvis angular-velocity penalty gain K_a [1/(rad/s)] |
     | p_fall | None | fall penalty P_fall; None: 100 (one leg), 300 (two legs), see `ROBOT_DEFAULTS` |
     | h_min | -0.60 | fall when h drops below this [m]: the pelvis top (0.97 m standing) is then 0.37 m |
@@ -438,11 +493,7 @@ class RangerJumpEnv(gym.Env):
     | h_kmin | 0.15 | fall when a knee is lower than this [m] (0.38 m standing) |
     | init_pose_deg | (10, -20, 10) | standing HFE, KFE, APD [deg]: slightly bent knees |
     | reset_noise | 0.02 | joint-angle noise at reset [rad]; the pelvis is then moved so the feet touch the ground |
-    | reset_drop_height | 0.0 | training starts: the feet start U(0, this) m above the ground, at rest, so that |
-    |                   |     | landings are practised before jumps are learned [m]; jump tests always start standing |
-    | reset_yaw | 0.0 | training starts (two legs): the pelvis faces U(-this, this) [deg] away from d, so that |
-    |           |     | the states of a jump that has turned are practised, which a 10-s episode that starts |
-    |           |     | facing d seldom reaches; jump tests always start facing d |
+    | reset_yaw | 0.0 | a probe (two legs): the pelvis starts facing U(-this, this) [deg] away from d |
     | solver_iterations | 10 | PyBullet solver iterations (its default is 50; with rotor inertia the jumps |
     |                   |    | change by < 1 % between 5 and 100) |
     | max_joint_velocity | 200.0 | PyBullet's joint-speed clamp [rad/s] (its default is 100) |
@@ -482,103 +533,61 @@ class RangerJumpEnv(gym.Env):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
 
-    def __init__(
-        self,
-        legs: int = 1,
-        torque_limit: float = 50.0,
-        render_mode: str | None = None,
-        *,
-        kp: tuple[float, float, float, float] = (300.0, 300.0, 300.0, 300.0),
-        kd: tuple[float, float, float, float] = (5.0, 5.0, 5.0, 5.0),
-        physics_hz: int = 1000,
-        control_hz: int = 50,
-        max_episode_seconds: float = 10.0,
-        k_h: float = 100.0,
-        h_stimulus: float | None = None,
-        h_penalty: float = -0.20,
-        v_max: float = 1.0,
-        yaw_max: float | None = None,
-        spot_radius: float | None = None,
-        drift_max: float | None = None,
-        soft_gates: bool = False,
-        soft_yaw: bool = False,
-        k_a: float = 0.05,
-        p_fall: float | None = None,
-        h_min: float = -0.60,
-        h_kmin: float = 0.15,
-        init_pose_deg: tuple[float, float, float] = STANDING_POSE_DEG,
-        reset_noise: float = 0.02,
-        reset_drop_height: float = 0.0,
-        reset_yaw: float = 0.0,
-        solver_iterations: int = 10,
-        max_joint_velocity: float = 200.0,
-        motor_no_load_speed: float | None = 30.0,
-        rotor_inertia: tuple[float, float, float, float] = (0.02, 0.02, 0.02, 0.02),
-        motor_strength: float = 1.0,
-        friction: float = 1.0,
-        mass_scale: float = 1.0,
-        obs_noise: float = 0.0,
-        push_force: float = 0.0,
-        push_interval: float = 2.0,
-        action_delay: float = 0.0,
-        randomize_dynamics: float = 0.0,
-        normalize_torque_obs: bool = True,
-        heading_frame: bool = False,
-        theta_d_clip: float | None = None,
-        observe_spot: bool = False,
-        render_size: tuple[int, int] = (480, 360),
-    ) -> None:
-        args = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
+    def __init__(self, legs: int = 1, torque_limit: float = 50.0, render_mode: str | None = None,
+                 config: EnvConfig | None = None, **settings: Any) -> None:
+        unknown = sorted(set(settings) - set(ENV_SETTINGS))
+        if unknown:
+            raise ValueError(f"unknown RangerJumpEnv setting(s) {unknown}; allowed: {list(ENV_SETTINGS)}")
+        c = dataclasses.replace(config or EnvConfig(), **settings)
+        args = {"legs": legs, "torque_limit": torque_limit, "render_mode": render_mode, **dataclasses.asdict(c)}
         check_env_args(args)
         self.config = resolved_config(args)
         self.legs = legs
         self.render_mode = render_mode
         per_joint = [1, 2, 3] if legs == 1 else [0, 1, 2, 3] * 2  # which of (HAA, HFE, KFE, APD) each joint is
-        self.kp = [float(kp[k]) for k in per_joint]
-        self.kd = [float(kd[k]) for k in per_joint]
-        self.k_h = k_h
+        self.kp = [float(c.kp[k]) for k in per_joint]
+        self.kd = [float(c.kd[k]) for k in per_joint]
+        self.k_h = c.k_h
         self.h_stimulus = self.config["h_stimulus"]
-        self.h_penalty = h_penalty
-        self.v_max = v_max
-        self.yaw_max = yaw_max
-        self.spot_radius = spot_radius
+        self.h_penalty = c.h_penalty
+        self.v_max = c.v_max
+        self.yaw_max = c.yaw_max
+        self.spot_radius = c.spot_radius
         self._spot = (0.0, 0.0)  # where the pelvis started this episode (x, y), world
-        self.drift_max = drift_max
-        self.soft_gates = soft_gates
-        self.soft_yaw = soft_yaw
+        self.drift_max = c.drift_max
+        self.soft_gates = c.soft_gates
         self._drift = [0.0, 0.0]  # the drift gate's average of the horizontal pelvis velocity [m/s]
-        self.k_a = k_a
+        self.k_a = c.k_a
         self.p_fall = self.config["p_fall"]
-        self.h_min = h_min
-        self.h_kmin = h_kmin
-        self.reset_noise = reset_noise
-        self.reset_drop_height = float(reset_drop_height)
-        self.reset_yaw = float(reset_yaw)
-        self.render_size = tuple(render_size)
-        self.motor_no_load_speed = motor_no_load_speed
-        self.motor_strength = float(motor_strength)
-        self.obs_noise = float(obs_noise)
-        self.push_force = float(push_force)
-        self._push_every = push_interval_steps(push_interval, control_hz)  # [steps]
-        self._push_steps = push_steps(control_hz)
+        self.h_min = c.h_min
+        self.h_kmin = c.h_kmin
+        self.reset_noise = c.reset_noise
+        self.reset_yaw = float(c.reset_yaw)
+        self.render_size = tuple(c.render_size)
+        self.motor_no_load_speed = c.motor_no_load_speed
+        self.motor_strength = float(c.motor_strength)
+        self.obs_noise = float(c.obs_noise)
+        self.push_force = float(c.push_force)
+        self._push_every = push_interval_steps(c.push_interval, c.control_hz)  # [steps]
+        self._push_steps = push_steps(c.control_hz)
         self._push = None  # the force [N] (world x, y, z) of the push under way
-        self._delay_substeps = int(round(action_delay * physics_hz))
+        self._delay_substeps = int(round(c.action_delay * c.physics_hz))
         self._last_command = None  # (target, bound) of the last step, which a delayed action keeps for a while
-        self.normalize_torque_obs = normalize_torque_obs
-        self.heading_frame = bool(heading_frame)
-        self.theta_d_clip = None if theta_d_clip is None else math.radians(theta_d_clip)
-        self.observe_spot = bool(observe_spot)
-        self.substeps = physics_hz // control_hz
-        self.control_dt = 1.0 / control_hz
-        self.max_steps = int(round(max_episode_seconds * control_hz))
-        self.metadata = {**self.metadata, "render_fps": control_hz}
+        self.normalize_torque_obs = c.normalize_torque_obs
+        self.heading_frame = bool(c.heading_frame)
+        self.theta_d_clip = None if c.theta_d_clip is None else math.radians(c.theta_d_clip)
+        self.observe_spot = bool(c.observe_spot)
+        self.substeps = c.physics_hz // c.control_hz
+        self.control_dt = 1.0 / c.control_hz
+        self.max_steps = int(round(c.max_episode_seconds * c.control_hz))
+        self.metadata = {**self.metadata, "render_fps": c.control_hz}
         self.set_torque_limit(torque_limit)
 
-        self._connect(physics_hz, solver_iterations)
-        self._load_robot(friction, max_joint_velocity, rotor_inertia, mass_scale)
-        self.randomize_dynamics = float(randomize_dynamics)
-        self._nominal = self._nominal_dynamics(friction) if self.randomize_dynamics > 0 else None
-        self._init_pose = self._pose_vector(init_pose_deg)
+        self._connect(c.physics_hz, c.solver_iterations)
+        self._load_robot(c.friction, c.max_joint_velocity, c.rotor_inertia, c.mass_scale)
+        self.randomize_dynamics = float(c.randomize_dynamics)
+        self._nominal = self._nominal_dynamics(c.friction) if self.randomize_dynamics > 0 else None
+        self._init_pose = self._pose_vector(c.init_pose_deg)
         self._place_standing()
 
         n = len(self._joints)
@@ -763,8 +772,6 @@ class RangerJumpEnv(gym.Env):
         noise = self.np_random.uniform(-self.reset_noise, self.reset_noise, len(self._joints))
         self._set_joints(np.clip(self._init_pose + noise, self.joint_lower, self.joint_upper))
         self._rest_on_ground()
-        if self.reset_drop_height > 0:  # a landing to practise: start in the air, at rest (no draw when 0)
-            self._set_base(self._base_z() + self.np_random.uniform(0.0, self.reset_drop_height))
         if self.reset_yaw > 0:  # a turned start, about the pelvis' vertical axis (no draw when 0)
             yaw = math.radians(self.np_random.uniform(-self.reset_yaw, self.reset_yaw))
             pos = pb.getBasePositionAndOrientation(self._robot, **self._c)[0]
@@ -992,15 +999,12 @@ class RangerJumpEnv(gym.Env):
         pelvis moves horizontally faster than v_max, or (if set) faces more than yaw_max [deg] away from d,
         or is `away` spot_radius [m] or more from where the episode started, or its averaged horizontal
         velocity `drift` is drift_max [m/s] or more; with soft_gates the last two scale the reward above
-        h_stimulus instead (by spot_radius / away, drift_max / drift), with soft_yaw the facing gate
-        (by yaw_max / |yaw|)."""
+        h_stimulus instead (by spot_radius / away, drift_max / drift)."""
         if abs(vx) >= self.v_max or abs(vy) >= self.v_max:
             return 0.0
         scale = 1.0
         if self.yaw_max is not None and abs(yaw) >= math.radians(self.yaw_max):
-            if not self.soft_yaw:
-                return 0.0
-            scale *= math.radians(self.yaw_max) / abs(yaw)
+            return 0.0
         if self.spot_radius is not None and away >= self.spot_radius:
             if not self.soft_gates:
                 return 0.0

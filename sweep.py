@@ -42,6 +42,8 @@ from typing import Annotated, Any
 import numpy as np
 import tyro
 
+from settings import UsageError
+
 REPO = Path(__file__).resolve().parent
 TRAINER = REPO / "ppo_jump.py"
 
@@ -61,10 +63,6 @@ GROUPS = {"all": list(EXPERIMENTS), "1leg": [e for e in EXPERIMENTS if e.startsw
           "2leg": [e for e in EXPERIMENTS if e.startswith("2leg")]}  # fmt: skip
 JOBS_FILE = "sweep_jobs.json"  # OUT_DIR/sweep_jobs.json: run name -> the job last submitted for it
 LOCAL_TIMEOUT_MIN = 60 * 24 * 365  # submitit's local jobs time out after 5 min unless told otherwise
-
-
-class UsageError(Exception):
-    """A mistake of the user's: printed as one line, exit code 2."""
 
 
 # ============================================================================ the grid
@@ -164,12 +162,12 @@ def last_jump_test(run_dir: Path) -> dict[str, float] | None:
 
 
 def stable_in_place(test: dict[str, float]) -> bool | None:
-    """evaluate.jumps_stably of a logged jump test; None for a log from before the stability columns."""
-    import evaluate
+    """jumptest.jumps_stably of a logged jump test; None for a log from before the stability columns."""
+    import jumptest
 
     if not all(math.isfinite(test.get(k, math.nan)) for k in ("apex_tilt_deg", "yaw_drift_deg")):
         return None
-    return evaluate.jumps_stably({**test, "fell": test["fell"] > 0})
+    return jumptest.jumps_stably({**test, "fell": test["fell"] > 0})
 
 
 def steps_done(run_dir: Path) -> int:
@@ -205,6 +203,7 @@ def resume_problem(spec: RunSpec) -> str | None:
     import io
 
     import ppo_jump
+    import settings
 
     if not latest_checkpoint_step(spec.run_dir):
         return None  # nothing to resume: the run starts afresh
@@ -213,8 +212,8 @@ def resume_problem(spec: RunSpec) -> str | None:
         argv = spec.command(1)[2:]
         args = tyro.cli(ppo_jump.Args, args=argv)
         with contextlib.redirect_stdout(io.StringIO()):
-            ppo_jump.resume_settings(args, saved, given_flags=ppo_jump.flags_given(argv))
-    except ppo_jump.UsageError as e:
+            settings.resume_settings(args, saved, given_flags=settings.flags_given(argv, ppo_jump.Args))
+    except UsageError as e:
         return str(e)
     except (OSError, ValueError) as e:
         return f"its config.json is unreadable ({e})"
@@ -223,10 +222,10 @@ def resume_problem(spec: RunSpec) -> str | None:
 
 def live_trainer(run_dir: Path) -> int | None:
     """The pid of a ppo_jump.py process training `run_dir` on this machine, if any."""
-    import ppo_jump
+    from runfolder import RUNS_DIR
 
     target = str(run_dir.resolve())
-    for f in ppo_jump.RUNS_DIR.glob("*.run"):
+    for f in RUNS_DIR.glob("*.run"):
         try:
             pid = int(f.stem)
             if f.read_text().strip() == target:
@@ -465,9 +464,11 @@ def check_launch(args: LaunchArgs) -> list[RunSpec]:
 def check_trainer_args(spec: RunSpec) -> None:
     """Parse and check the run's ppo_jump.py command as ppo_jump.py would; a one-line UsageError if it refuses."""
     import contextlib
+    import dataclasses
     import io
 
     import ppo_jump
+    import settings
 
     out = io.StringIO()
     with contextlib.redirect_stderr(out), contextlib.redirect_stdout(out):
@@ -478,8 +479,9 @@ def check_trainer_args(spec: RunSpec) -> None:
             why = lines[2] if len(lines) > 2 else "see python ppo_jump.py --help"  # tyro: title, rule, message
             raise UsageError(f"--ppo-args: ppo_jump.py refuses {spec.name}'s command: {why}") from None
     try:
-        ppo_jump.check_args(args)
-    except ppo_jump.UsageError as e:
+        settings.check_args(args)
+        settings.resolve_run_config(dataclasses.asdict(args))  # the run's whole configuration, as the trainer's
+    except UsageError as e:
         raise UsageError(f"--ppo-args: ppo_jump.py refuses {spec.name}'s command: {e}") from None
 
 

@@ -14,14 +14,16 @@ sys.path.insert(0, str(ROOT))
 
 import bound  # noqa: E402
 import evaluate  # noqa: E402
-from ranger_env import scripted_jump  # noqa: E402
+import jumptest  # noqa: E402
+import settings  # noqa: E402
+from ranger_env import RangerJumpEnv, scripted_jump  # noqa: E402
 
 
 def test_the_scripted_jump_is_in_the_parameter_space_and_jumps():
     # the crouch jump of ranger_env, written in bound.py's parameters: it must score like itself
     p = bound.SCRIPTED_PARAMS
     cfg = bound.env_config_for(1, 100.0, "{}")
-    env = bound.RangerJumpEnv(legs=1, torque_limit=100.0)
+    env = RangerJumpEnv(legs=1, torque_limit=100.0)
     for t in (0.1, 0.5, 0.8, 1.2):
         assert np.allclose(bound.jump_action(env, p, t), scripted_jump(env, t)), t
     env.close()
@@ -48,8 +50,8 @@ def test_a_tiny_optimisation_improves_on_its_start_and_replays(tmp_path):
     again = bound.evaluate_jump(data["params"], 1, 100.0, data["env_config"])
     assert again["apex"] == data["apex"] and again["landed"]
     act, cfg, env_config = evaluate._policy(path)
-    r1 = evaluate.jump_test(act, cfg["legs"], cfg["t_a"], 2.0, env_config, seed=0)
-    r2 = evaluate.jump_test(act, cfg["legs"], cfg["t_a"], 2.0, env_config, seed=0)  # the clock is reset
+    r1 = jumptest.jump_test(act, cfg["legs"], cfg["t_a"], 2.0, env_config, seed=0)
+    r2 = jumptest.jump_test(act, cfg["legs"], cfg["t_a"], 2.0, env_config, seed=0)  # the clock is reset
     assert r1 == r2 and r1["max_jump_height"] >= data["apex"] - 1e-9
     strip = subprocess.run([sys.executable, str(ROOT / "evaluate.py"), "filmstrip", str(path), "--out",
                             str(tmp_path / "strip.png"), "--seconds", "2", "--frames", "4"],
@@ -58,10 +60,11 @@ def test_a_tiny_optimisation_improves_on_its_start_and_replays(tmp_path):
     assert (tmp_path / "strip.png").stat().st_size > 1000
 
 
-ONE_LEG_POLICY = ROOT / "results" / "1leg_ta100_s1" / "checkpoints" / "ckpt_003002368.pt"  # a committed reference run
+ONE_LEG_POLICY = ROOT / "results" / "grid" / "1leg_ta100_s1" / "checkpoints" / "ckpt_006000640.pt"  # a reference run
 
 
 def test_bad_input_is_one_line():
+    assert bound.UsageError is settings.UsageError  # one error type for a user's mistake, everywhere
     for flags, text in ((["optimise", "--legs", "3"], "--legs"), (["optimise", "--max-evals", "0"], "--max-evals"),
                         (["replay", "nope.json"], "does not exist"), (["frobnicate"], "first argument"),
                         (["optimise", "--sequence-seconds", "3"], "--sequence-seconds"),
@@ -118,12 +121,12 @@ def test_a_restart_from_a_policy_repeats_its_first_jump_and_improves_on_it(tmp_p
     ckpt = ONE_LEG_POLICY
     cfg = bound.env_config_for(1, 100.0, "{}")
     actions = bound.policy_actions(ckpt, 1, 100.0, cfg)
-    env = bound.RangerJumpEnv(legs=1, torque_limit=100.0, **cfg)
+    env = RangerJumpEnv(legs=1, torque_limit=100.0, **cfg)
     assert actions.shape == (bound.window_steps(env), 6) and np.abs(actions).max() <= 1.0
     # open-loop, its actions repeat the policy's closed-loop jump exactly: the simulation is deterministic
     act, _ = ppo_jump.load_policy(ckpt)
-    closed = evaluate.rollout(env, act, len(actions), 0)
-    opened = evaluate.rollout(env, bound.SequenceJump(actions), len(actions), 0)
+    closed = jumptest.rollout(env, act, len(actions), 0)
+    opened = jumptest.rollout(env, bound.SequenceJump(actions), len(actions), 0)
     env.close()
     assert np.array_equal(closed.heights, opened.heights) and closed.heights.max() > 0.3
     start = bound.evaluate_jump(actions, 1, 100.0, cfg)
@@ -138,8 +141,8 @@ def test_a_restart_from_a_policy_repeats_its_first_jump_and_improves_on_it(tmp_p
     assert data["apex"] >= start["apex"] and data["params"] is None and len(data["actions"]) == len(actions)
     assert bound.evaluate_jump(data["actions"], 1, 100.0, data["env_config"])["apex"] == data["apex"]
     act, _, env_config = evaluate._policy(tmp_path / "bound_1leg_100.json")  # it films like a checkpoint
-    assert evaluate.jump_test(act, 1, 100.0, 2.0, env_config)["max_jump_height"] >= data["apex"] - 1e-9
-    assert "(from results/1leg_ta100_s1)" in "\n".join(bound.summary_lines(tmp_path))
+    assert jumptest.jump_test(act, 1, 100.0, 2.0, env_config)["max_jump_height"] >= data["apex"] - 1e-9
+    assert "(from grid/1leg_ta100_s1)" in "\n".join(bound.summary_lines(tmp_path))
     # a random restart added with --more keeps the policy's jump as the bound when it scores below it
     more = subprocess.run([sys.executable, str(ROOT / "bound.py"), "optimise", "--legs", "1", "--torque-limit", "100",
                            "--restarts", "1", "--max-evals", "12", "--popsize", "12", "--out-dir", str(tmp_path),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 from pathlib import Path
@@ -18,10 +19,12 @@ sys.path.insert(0, str(ROOT / "urdf"))
 
 import build_urdf  # noqa: E402
 
-from evaluate import open_loop_jump  # noqa: E402
+from jumptest import open_loop_jump  # noqa: E402
 from ranger_env import (  # noqa: E402
+    ENV_SETTINGS,
     SCRIPTED_JUMPS,
     STANDING_POSE_DEG,
+    EnvConfig,
     RangerJumpEnv,
     mirror_maps,
     obs_layout,
@@ -398,19 +401,6 @@ def test_the_heading_frame_makes_a_turned_robot_see_what_one_facing_d_sees():
         RangerJumpEnv(legs=2, theta_d_clip=0.0)
 
 
-def test_soft_yaw_scales_the_height_reward_past_the_facing_gate():
-    env = RangerJumpEnv(legs=2, k_h=10.0, h_stimulus=0.0, yaw_max=20.0, soft_gates=True)
-    full, y = env._reward_height(0.3, 0.0, 0.0, 0.0), math.radians
-    assert env._reward_height(0.3, 0.0, 0.0, y(40)) == 0.0  # soft_gates alone: the facing gate withholds
-    env.set_reward_args(soft_yaw=True)
-    assert env._reward_height(0.3, 0.0, 0.0, y(10)) == full  # inside the gate: as before
-    assert env._reward_height(0.3, 0.0, 0.0, y(-40)) == pytest.approx(full * 0.5)  # twice yaw_max, either side
-    assert env._reward_height(0.3, 0.0, 0.0, y(120)) < env._reward_height(0.3, 0.0, 0.0, y(60))  # turning back pays
-    assert env._reward_height(-0.5, 0.0, 0.0, y(90)) < 0  # the squat penalty is paid in full
-    assert env._reward_height(0.3, 2.0, 0.0, y(10)) == 0.0  # v_max still withholds
-    env.close()
-
-
 def test_reward_constants_change_between_steps():
     env = RangerJumpEnv(legs=2)
     env.reset(seed=0)
@@ -453,21 +443,6 @@ def test_robot_defaults_differ_where_documented():
         env.close()
     env = RangerJumpEnv(legs=2, h_stimulus=0.05)
     assert env.config["h_stimulus"] == 0.05 and env._reward_height(0.0, 0.0, 0.0) == 0.0
-    env.close()
-
-
-@pytest.mark.parametrize("legs", [1, 2])
-def test_drop_start_puts_the_feet_in_the_air_at_rest(legs):
-    env = RangerJumpEnv(legs=legs, reset_drop_height=0.3)
-    clearances = []
-    for seed in range(8):
-        obs, info = env.reset(seed=seed)
-        clearances.append(info["foot_clearance"])
-        assert np.abs(obs[env.layout["p_dot"]]).max() < 1e-9  # at rest
-        assert obs[0] == pytest.approx(info["foot_clearance"], abs=0.03)  # h rises with the feet
-    assert 0.0 <= min(clearances) and max(clearances) <= 0.3 and np.ptp(clearances) > 0.1
-    again = [env.reset(seed=seed)[1]["foot_clearance"] for seed in range(8)]
-    assert again == clearances  # drawn from the env's seeded generator
     env.close()
 
 
@@ -588,7 +563,8 @@ def test_reset_restores_the_same_start():
         ({"friction": 0.0}, "friction must be"),
         ({"obs_noise": -0.1}, "obs_noise must be"),
         ({"solver_iterations": 2.5}, "solver_iterations must be"),
-        ({"reset_drop_height": 2.0}, r"reset_drop_height must be a finite number in \[0, 1\]"),
+        ({"reset_drop_height": 0.3}, r"unknown RangerJumpEnv setting\(s\) \['reset_drop_height'\]"),  # removed
+        ({"soft_yaw": True, "k_hh": 1.0}, r"unknown RangerJumpEnv setting\(s\) \['k_hh', 'soft_yaw'\]"),
         ({"reset_yaw": -5.0}, r"reset_yaw must be a number in \[0, 180\]"),
         ({"reset_yaw": 10.0}, "reset_yaw .* needs legs=2"),
         ({"randomize_dynamics": 1.0}, r"randomize_dynamics must be a finite fraction in \[0, 1\)"),
@@ -602,6 +578,17 @@ def test_reset_restores_the_same_start():
 def test_bad_constructor_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         RangerJumpEnv(**kwargs)
+
+
+def test_a_config_holds_every_setting_and_keywords_override_it():
+    assert set(ENV_SETTINGS) == {f.name for f in dataclasses.fields(EnvConfig)}
+    config = EnvConfig(k_h=40.0, friction=0.8)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        config.k_h = 50.0  # frozen: one config may make many envs
+    env = RangerJumpEnv(2, 60.0, config=config, friction=0.9)
+    assert (env.config["k_h"], env.config["friction"], env.torque_limit) == (40.0, 0.9, 60.0)
+    assert env.config["physics_hz"] == EnvConfig().physics_hz and config.friction == 0.8
+    env.close()
 
 
 def test_bad_actions_and_limits():

@@ -13,8 +13,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import evaluate  # noqa: E402
+import jumptest  # noqa: E402
 import ppo_jump  # noqa: E402
 import ranger_env  # noqa: E402
+from settings import UsageError  # noqa: E402
 
 H, W = 24, 32
 
@@ -57,8 +59,8 @@ def fake_policy(obs: np.ndarray) -> np.ndarray:
     return np.zeros(6)
 
 
-def trace_of(heights: np.ndarray, terminated: bool = False) -> evaluate.Trace:
-    return evaluate.Trace(0.0, heights, heights, heights > 0, terminated)
+def trace_of(heights: np.ndarray, terminated: bool = False) -> jumptest.Trace:
+    return jumptest.Trace(0.0, heights, heights, heights > 0, terminated)
 
 
 def test_tile_frames_size() -> None:
@@ -76,20 +78,20 @@ def test_tile_frames_size() -> None:
 def test_flights_land_and_last_long_enough() -> None:
     heights = two_jumps()
     trace = trace_of(heights)
-    assert evaluate.find_flights(trace) == [(20, 30), (50, 65)]
+    assert jumptest.find_flights(trace) == [(20, 30), (50, 65)]
     assert evaluate.highest_flight(trace) == (50, 65)
     assert evaluate.jump_window(trace, margin=5) == (45, 71, 50)
     assert evaluate.highest_flight(trace_of(np.zeros(100))) is None
     np.testing.assert_array_equal(evaluate.pick_frames(45, 71, 6), [45, 50, 55, 60, 65, 70])
     short = np.zeros(20)
     short[5:7] = 0.01  # 0.04 s in the air: chatter, not a jump
-    assert evaluate.find_flights(trace_of(short)) == []
+    assert jumptest.find_flights(trace_of(short)) == []
     in_air = np.zeros(20)
     in_air[15:] = 0.2  # still in the air when the rollout ends: no landing, no jump
-    assert evaluate.find_flights(trace_of(in_air)) == []
+    assert jumptest.find_flights(trace_of(in_air)) == []
     fall = np.zeros(20)
     fall[10:19] = 0.2  # the step after this flight is a fall
-    assert evaluate.find_flights(trace_of(fall, terminated=True)) == []
+    assert jumptest.find_flights(trace_of(fall, terminated=True)) == []
 
 
 def test_record_jump_renders_the_highest_jump() -> None:
@@ -146,7 +148,7 @@ def test_filmstrip_command_with_a_fake_env(tmp_path: Path, monkeypatch: pytest.M
     assert evaluate.run_filmstrip_command(args, make_env=make_env) == 0
     with Image.open(strip) as image:
         assert image.size == (4 * W + 3 * 4, 2 * H + 4)
-    with pytest.raises(evaluate.UsageError, match="--views must be some of side, front"):
+    with pytest.raises(UsageError, match="--views must be some of side, front"):
         evaluate.run_filmstrip_command(evaluate.FilmstripArgs(tmp_path / "ckpt.pt", views=("top",)), make_env)
 
 
@@ -154,17 +156,16 @@ def test_jump_tests_start_standing_whatever_the_training_start() -> None:
     def still(obs: np.ndarray) -> np.ndarray:
         return env.action_for(env.config["init_pose_deg"], 1.0)
 
-    env = evaluate.RangerJumpEnv(legs=1)
-    standing = evaluate.jump_test(still, 1, 50.0, 0.5, {"reset_drop_height": 0.0})
-    dropped = evaluate.jump_test(still, 1, 50.0, 0.5, {"reset_drop_height": 0.5})
-    randomized = evaluate.jump_test(still, 1, 50.0, 0.5, {"reset_drop_height": 0.0, "randomize_dynamics": 0.5})
-    assert dropped == standing == randomized and standing["max_foot_clearance"] < 0.01
+    env = ranger_env.RangerJumpEnv(legs=1)
+    standing = jumptest.jump_test(still, 1, 50.0, 0.5, {})
+    randomized = jumptest.jump_test(still, 1, 50.0, 0.5, {"randomize_dynamics": 0.5})
+    assert standing == randomized and standing["max_foot_clearance"] < 0.01
     env.close()
-    env = evaluate.RangerJumpEnv(legs=2)
-    facing = evaluate.jump_test(still, 2, 50.0, 0.5, {"reset_yaw": 0.0})
-    assert evaluate.jump_test(still, 2, 50.0, 0.5, {"reset_yaw": 40.0}) == facing  # starts facing d
+    env = ranger_env.RangerJumpEnv(legs=2)
+    facing = jumptest.jump_test(still, 2, 50.0, 0.5, {"reset_yaw": 0.0})
+    assert jumptest.jump_test(still, 2, 50.0, 0.5, {"reset_yaw": 40.0}) == facing  # starts facing d
     assert "start_yaw_deg" not in facing
-    turned = [evaluate.jump_test(still, 2, 50.0, 0.5, {}, seed=s, start_yaw=90.0)["start_yaw_deg"] for s in range(4)]
+    turned = [jumptest.jump_test(still, 2, 50.0, 0.5, {}, seed=s, start_yaw=90.0)["start_yaw_deg"] for s in range(4)]
     assert all(abs(y) <= 90.0 for y in turned) and max(abs(y) for y in turned) > 5.0 and len(set(turned)) == 4
     env.close()
 
@@ -177,16 +178,16 @@ def test_a_run_trained_with_sensor_noise_or_pushes_is_tested_without_unless_the_
         return np.zeros(6, dtype=np.float32)  # one leg: 3 joint targets, 3 torque shares
 
     trained = {"obs_noise": 0.5, "randomize_dynamics": 0.2, "push_force": 40.0, "action_delay": 0.01}
-    env = evaluate.jump_test_env(1, 50.0, 0.2, trained)
+    env = jumptest.jump_test_env(1, 50.0, 0.2, trained)
     assert env.obs_noise == 0.0 and env.config["randomize_dynamics"] == 0.0 and env.push_force == 0.0
     assert env.config["action_delay"] == 0.01  # a latency is the robot's: tested with it
     env.close()
     trained.pop("action_delay")
-    exact = evaluate.jump_test(recording, 1, 50.0, 0.1, trained)
+    exact = jumptest.jump_test(recording, 1, 50.0, 0.1, trained)
     clean, seen[:] = list(seen), []
-    assert evaluate.jump_test(recording, 1, 50.0, 0.1, {}) == exact and np.array_equal(seen, clean)
+    assert jumptest.jump_test(recording, 1, 50.0, 0.1, {}) == exact and np.array_equal(seen, clean)
     seen.clear()
-    evaluate.jump_test(recording, 1, 50.0, 0.1, trained, overrides={"obs_noise": 0.02})  # the test's own noise
+    jumptest.jump_test(recording, 1, 50.0, 0.1, trained, overrides={"obs_noise": 0.02})  # the test's own noise
     assert len(seen) == len(clean) and 0.005 < np.std(np.array(seen) - np.array(clean)) < 0.05
 
 
@@ -207,7 +208,7 @@ def test_the_report_pushes_and_delays_on_top_of_the_trained_robot() -> None:
 
 
 def test_held_inputs_are_those_that_hardly_varied_in_training(capsys: pytest.CaptureFixture[str]) -> None:
-    ckpt = ROOT / "results" / "1leg_ta100_s1" / "checkpoints" / "ckpt_003002368.pt"
+    ckpt = ROOT / "results" / "grid" / "1leg_ta100_s1" / "checkpoints" / "ckpt_006000640.pt"
     plain, _ = ppo_jump.load_policy(ckpt)
     none, held_none = evaluate.holding_inputs(ckpt, 1e-12)
     every, held_every = evaluate.holding_inputs(ckpt, 1e9)
@@ -266,17 +267,17 @@ def test_jump_test_env_kwargs_replace_the_trained_settings(monkeypatch: pytest.M
                                                             capsys: pytest.CaptureFixture[str]) -> None:
     jump = str(ROOT / "results" / "bounds" / "bound_1leg_100.json")  # an open-loop jump replays like a checkpoint
     _, _, trained = evaluate._policy(Path(jump))
-    seen, real = [], evaluate.jump_test_env
+    seen, real = [], jumptest.jump_test_env
 
     def recording_env(*a, **kw):
         env = real(*a, **kw)
         seen.append({k: env.config[k] for k in trained})
         return env
 
-    monkeypatch.setattr(evaluate, "jump_test_env", recording_env)
+    monkeypatch.setattr(jumptest, "jump_test_env", recording_env)  # where jump_test looks it up
     args = ["jump-test", jump, "--seconds", "0.2", "--env-kwargs", '{"physics_hz": 3000, "friction": 0.8}']
     assert evaluate.main(args) == 0
-    test_start = {**evaluate.standing_start(trained), "max_episode_seconds": 0.2}
+    test_start = {**jumptest.standing_start(trained), "max_episode_seconds": 0.2}
     assert seen == [{**trained, **test_start, "physics_hz": 3000, "friction": 0.8}]
     assert trained["physics_hz"] != 3000 and trained["friction"] != 0.8
     capsys.readouterr()
@@ -290,9 +291,9 @@ def test_jump_test_env_kwargs_replace_the_trained_settings(monkeypatch: pytest.M
     assert len(seen) == 1
 
 
-def posed_trace(rpy: np.ndarray, xy: np.ndarray) -> evaluate.Trace:
+def posed_trace(rpy: np.ndarray, xy: np.ndarray) -> jumptest.Trace:
     heights = two_jumps(len(rpy) - 1)
-    return evaluate.Trace(0.0, heights, heights, heights > 0, False, pelvis_xy=xy, pelvis_rpy=rpy)
+    return jumptest.Trace(0.0, heights, heights, heights > 0, False, pelvis_xy=xy, pelvis_rpy=rpy)
 
 
 def test_stability_reads_the_tilt_at_each_apex_and_the_drift_over_the_test():
@@ -305,16 +306,16 @@ def test_stability_reads_the_tilt_at_each_apex_and_the_drift_over_the_test():
     # heading crosses +-180 degrees: 170 -> -170 is a turn of 20 degrees, not 340
     rpy[:, 2] = np.radians(np.where(np.arange(n + 1) < 60, 170.0, -170.0))
     xy[70] = (0.3, 0.4)  # 0.5 m away at one moment, back at the end
-    s = evaluate.stability(posed_trace(rpy, xy))
+    s = jumptest.stability(posed_trace(rpy, xy))
     assert s["apex_tilt_deg"] == pytest.approx(25.0)
     assert s["yaw_drift_deg"] == pytest.approx(20.0)
     assert s["horizontal_drift_m"] == pytest.approx(0.5)
     stable = {"num_jumps": 5, "fell": 0, **s}
-    assert evaluate.jumps_stably(stable)
-    assert not evaluate.jumps_stably({**stable, "num_jumps": 4})
-    assert not evaluate.jumps_stably({**stable, "apex_tilt_deg": 31.0})
-    assert not evaluate.jumps_stably({**stable, "yaw_drift_deg": 50.0})
-    assert not evaluate.jumps_stably({**stable, "horizontal_drift_m": 1.2})
+    assert jumptest.jumps_stably(stable)
+    assert not jumptest.jumps_stably({**stable, "num_jumps": 4})
+    assert not jumptest.jumps_stably({**stable, "apex_tilt_deg": 31.0})
+    assert not jumptest.jumps_stably({**stable, "yaw_drift_deg": 50.0})
+    assert not jumptest.jumps_stably({**stable, "horizontal_drift_m": 1.2})
 
 
 def test_the_jump_test_reports_stability_for_both_robots():
@@ -324,7 +325,7 @@ def test_the_jump_test_reports_stability_for_both_robots():
         env = RangerJumpEnv(legs=legs)
         hold = env.action_for(STANDING_POSE_DEG, 1.0)
         env.close()
-        r = evaluate.jump_test(lambda obs, hold=hold: hold, legs, 100.0, 1.0, {})
+        r = jumptest.jump_test(lambda obs, hold=hold: hold, legs, 100.0, 1.0, {})
         assert r["fell"] == 0 and r["num_jumps"] == 0
         # standing still: upright, no turn, no wander (the reset noise moves it by millimetres)
         assert r["apex_tilt_deg"] == 0.0 and r["yaw_drift_deg"] < 2.0 and r["horizontal_drift_m"] < 0.05
@@ -345,11 +346,11 @@ class DropEnv(FakeEnv):
 
 
 def test_jump_test_reports_the_first_jump_from_standing_not_the_drop() -> None:
-    result = evaluate.jump_test(fake_policy, 1, 50.0, 2.0, {}, make_env=DropEnv)
+    result = jumptest.jump_test(fake_policy, 1, 50.0, 2.0, {}, make_env=DropEnv)
     assert result["num_jumps"] == 3  # the drop is a flight too
     assert result["first_jump_height"] == pytest.approx(two_jumps()[50:65].max())
     assert result["max_jump_height"] == pytest.approx(result["first_jump_height"])
-    standing = evaluate.jump_test(fake_policy, 1, 50.0, 2.0, {}, make_env=lambda **kw: FakeEnv(np.zeros(100)))
+    standing = jumptest.jump_test(fake_policy, 1, 50.0, 2.0, {}, make_env=lambda **kw: FakeEnv(np.zeros(100)))
     assert standing["first_jump_height"] == 0.0 and standing["num_jumps"] == 0
 
 
@@ -396,7 +397,7 @@ def test_one_thread_gives_the_same_jump_test():
             if threads == 1:
                 evaluate.one_thread()
             assert torch.get_num_threads() == threads
-            results.append(evaluate.jump_test(act, 2, 50.0, 2.0, {}, seed=0))
+            results.append(jumptest.jump_test(act, 2, 50.0, 2.0, {}, seed=0))
     finally:
         torch.set_num_threads(before)
     assert results[0] == results[1]
@@ -425,6 +426,6 @@ def test_the_report_of_a_robot_that_does_not_rise_says_so_and_compares_no_height
 def test_a_jump_test_is_described_in_flights():
     """The counted stretches in the air are flights (a landing ends each), one or several."""
     one = {"max_jump_height": 0.366, "num_jumps": 1, "fell": 1}
-    assert evaluate.describe_jump_test(one) == "max jump height 0.366 m, 1 flight, fell"
+    assert jumptest.describe_jump_test(one) == "max jump height 0.366 m, 1 flight, fell"
     many = {**one, "num_jumps": 31, "fell": 0, "apex_tilt_deg": 17.0, "yaw_drift_deg": 0.0, "horizontal_drift_m": 14.8}
-    assert evaluate.describe_jump_test(many).startswith("max jump height 0.366 m, 31 flights, did not fall; pelvis")
+    assert jumptest.describe_jump_test(many).startswith("max jump height 0.366 m, 31 flights, did not fall; pelvis")

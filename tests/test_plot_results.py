@@ -602,28 +602,55 @@ def test_table_of_a_missing_folder_exits_2(tmp_path: Path) -> None:
 def test_exclude_leaves_subfolders_out(tmp_path: Path) -> None:
     write_run(tmp_path / "a_100", t_a=100.0)
     write_run(tmp_path / "extras" / "e1", t_a=100.0)
+    write_run(tmp_path / "grid" / "extra_g2", t_a=100.0)
     code, out, err = run_main(["table", str(tmp_path), "--exclude", "extr*"])
     assert code == 0, err
-    assert "a_100" in out and "e1" not in out
+    assert "a_100" in out and "e1" not in out and "extra_g2" not in out  # grandchildren too
     code, out, _ = run_main(["table", str(tmp_path)])
-    assert "extras/e1" in out
-    # exploration runs and the seed grid are not reference runs: left out unless asked for
-    write_run(tmp_path / "exploration" / "x1", t_a=100.0)
-    write_run(tmp_path / "grid" / "g1", t_a=100.0)
-    code, out, _ = run_main(["table", str(tmp_path)])
-    assert "x1" not in out and "g1" not in out
-    code, out, _ = run_main(["table", str(tmp_path), "--exclude"])
-    assert "exploration/x1" in out and "grid/g1" in out
+    assert "extras/e1" in out and "grid/extra_g2" in out
 
 
-def test_archived_runs_stay_out_unless_asked_for(tmp_path: Path) -> None:
-    write_run(tmp_path / "a_100", t_a=100.0)
-    write_run(tmp_path / "archive" / "old_100", t_a=100.0)
+@pytest.mark.parametrize("name", pr.NOT_REFERENCE_RUNS)
+def test_archived_runs_stay_out_unless_asked_for(tmp_path: Path, name: str) -> None:
+    """results/ draws the seed grid only: archive/, exploration/, probes/ and bounds/ are skipped by default."""
+    write_run(tmp_path / "grid" / "g_100_s1", t_a=100.0)
+    write_run(tmp_path / name / "old_100", t_a=100.0)
+    write_run(tmp_path / "grid" / name / "old_150", t_a=150.0)  # one level further down: skipped too
     code, out, err = run_main(["table", str(tmp_path)])
     assert code == 0, err
-    assert "a_100" in out and "old_100" not in out
-    code, out, _ = run_main(["table", str(tmp_path), "--exclude"])
-    assert "archive/old_100" in out
+    assert "grid/g_100_s1" in out and "old_100" not in out
+    code, out, _ = run_main(["table", str(tmp_path), "--include-archived"])
+    assert f"{name}/old_100" in out
+    code, out, _ = run_main(["table", str(tmp_path / name)])  # asked for by name: read whole
+    assert code == 0 and "old_100" in out
+
+
+def test_a_run_under_archive_is_not_drawn_by_default(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`python plot_results.py results/` draws results/grid only: the footer counts the grid's runs."""
+    write_run(tmp_path / "grid" / "1leg_ta100_s1", t_a=100.0, final_height=0.66)
+    write_run(tmp_path / "grid" / "1leg_ta100_s2", t_a=100.0, seed=2, final_height=0.64)
+    write_run(tmp_path / "archive" / "3m_runs" / "1leg_ta50_s1", t_a=50.0, final_height=0.2)
+    write_run(tmp_path / "archive" / "1leg_ta150_s1", t_a=150.0, final_height=0.9)
+    texts: list[str] = []
+    real_text = pr.Figure.text
+
+    def spy(self, x, y, s, *args, **kwargs):
+        texts.append(s)
+        return real_text(self, x, y, s, *args, **kwargs)
+
+    monkeypatch.setattr(pr.Figure, "text", spy)
+    code, out, err = run_main([str(tmp_path), "--no-training-figures"])
+    assert code == 0, err
+    assert "fig6a_one_leg_torque_limits.png" in out
+    footers = [t for t in texts if " · " in t]
+    assert footers and all(t.startswith("2 runs · commit abc0def, abc2def · ") for t in footers), texts
+    groups = pr.group_runs(pr.load_runs(tmp_path, exclude=pr.skipped_folders(tmp_path)))
+    assert [(e.t_a, len(runs)) for e, runs in groups.items()] == [(100.0, 2)]
+    groups = pr.group_runs(pr.load_runs(tmp_path, exclude=pr.skipped_folders(tmp_path, include_archived=True)))
+    assert sorted(e.t_a for e in groups) == [100.0, 150.0]  # archive/3m_runs/* is three levels down
+    archive = tmp_path / "archive"
+    groups = pr.group_runs(pr.load_runs(archive, exclude=pr.skipped_folders(archive)))
+    assert sorted(e.t_a for e in groups) == [50.0, 150.0]
 
 
 def test_missing_jump_heights_are_said_to_be_missing(tmp_path: Path) -> None:

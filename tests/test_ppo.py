@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 import re
@@ -21,7 +22,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import evaluate  # noqa: E402
+import jumptest  # noqa: E402
 import ppo_jump  # noqa: E402
+import ranger_env  # noqa: E402
+import runfolder  # noqa: E402
+import settings  # noqa: E402
+import vecenv  # noqa: E402
+from ranger_env import RangerJumpEnv, mirror_maps  # noqa: E402
+from settings import UsageError  # noqa: E402
 
 TINY = dict(num_envs=4, num_steps=128, num_minibatches=2, update_epochs=2, eval_seconds=0.3, tensorboard=False)
 
@@ -36,9 +44,14 @@ def rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def run_cli(*flags: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(ROOT / "ppo_jump.py"), *flags], capture_output=True, text=True,
+def run_cli(*flags: str, timeout: float = 120, script: str = "ppo_jump.py") -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / script), *flags], capture_output=True, text=True,
                           timeout=timeout, cwd=ROOT)  # fmt: skip
+
+
+def run_evaluate(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    """python evaluate.py COMMAND ...: the jump tests of a checkpoint (ppo_jump.py only trains)."""
+    return run_cli(*args, timeout=timeout, script="evaluate.py")
 
 
 # ---------------------------------------------------------------- what a run writes
@@ -51,11 +64,13 @@ def test_tiny_run_writes_every_file(tmp_path, legs, t_e):
     config = json.loads((run_dir / "config.json").read_text())
     assert config["legs"] == legs and config["t_a"] == 50.0 and config["curriculum"] == (t_e is not None)
     assert config["git_commit"] and config["versions"]["torch"].startswith("2.13")
+    assert config["machine"]["cpus"] == os.cpu_count()  # where the numbers come from: the CPU and its BLAS
+    assert {"cpu", "torch_threads", "numpy_blas"} <= set(config["machine"])
     train = rows(run_dir / "train.csv")
-    assert list(train[0]) == ppo_jump.TRAIN_COLUMNS
+    assert list(train[0]) == runfolder.TRAIN_COLUMNS
     assert [int(r["global_step"]) for r in train] == [512, 1024, 1536, 2048]
     evals = rows(run_dir / "eval.csv")
-    assert list(evals[0]) == ppo_jump.EVAL_COLUMNS
+    assert list(evals[0]) == runfolder.EVAL_COLUMNS
     assert [int(r["global_step"]) for r in evals] == [0, 1024, 2048]
     assert all(float(r["torque_limit"]) == 50.0 for r in evals)  # every jump test at T_A
     ckpts = sorted(p.name for p in (run_dir / "checkpoints").iterdir())
@@ -72,7 +87,7 @@ def test_standing_init_action_holds_the_standing_pose(tmp_path, legs):
     run_dir = ppo_jump.train(args)
     act, _ = ppo_jump.load_policy(run_dir / "checkpoints" / "ckpt_000000000.pt")
     observe_spot = json.loads((run_dir / "config.json").read_text())["env_config"]["observe_spot"]
-    env = ppo_jump.RangerJumpEnv(legs=legs, torque_limit=50.0, observe_spot=observe_spot)  # as it was trained
+    env = RangerJumpEnv(legs=legs, torque_limit=50.0, observe_spot=observe_spot)  # as it was trained
     obs, _ = env.reset(seed=0)
     standing = env.action_for(env.config["init_pose_deg"], 0.5)
     for _ in range(100):  # 2 s: the untrained policy's mean action stays near the standing pose's
@@ -92,7 +107,7 @@ def test_standing_init_action_holds_the_standing_pose(tmp_path, legs):
     assert np.abs(auto(obs) - (standing if legs == 2 else 0.0)).max() < 0.1
 
 
-class RecordingEnv(ppo_jump.RangerJumpEnv):
+class RecordingEnv(RangerJumpEnv):
     """Records the value of its attribute `watch` at every step it takes, one list per env, in the
     subclass's `log` (in-process runs only)."""
 
@@ -159,15 +174,15 @@ def test_the_switch_may_lengthen_the_training_episodes(tmp_path, monkeypatch):
 
 
 def test_reward_switch_defaults_into_stage_2_per_robot_and_moves_only_before_it_happens(tmp_path):
-    assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args(curriculum_steps=3_000_000,
+    assert settings.resolved_reward_switch_steps(ppo_jump.Args(curriculum_steps=3_000_000,
                                                                total_timesteps=10_000_000)) == 6_500_000  # halfway
-    assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args(legs=2, curriculum_steps=3_000_000,
+    assert settings.resolved_reward_switch_steps(ppo_jump.Args(legs=2, curriculum_steps=3_000_000,
                                                                total_timesteps=10_000_000)) == 4_000_000  # a 7th
-    assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args()) == 20_000_000  # the paper's 10M + 20M
+    assert settings.resolved_reward_switch_steps(ppo_jump.Args()) == 20_000_000  # the paper's 10M + 20M
     # --curriculum-steps defaults to a third of the run, plain runs placing their switch as the curriculum's
-    assert ppo_jump.resolved_curriculum_steps(ppo_jump.Args(total_timesteps=6_000_000)) == 2_000_000
-    assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args(total_timesteps=9_000_000)) == 6_000_000
-    assert ppo_jump.resolved_reward_switch_steps(ppo_jump.Args(legs=2, total_timesteps=9_000_000)) == 3_857_142
+    assert settings.resolved_curriculum_steps(ppo_jump.Args(total_timesteps=6_000_000)) == 2_000_000
+    assert settings.resolved_reward_switch_steps(ppo_jump.Args(total_timesteps=9_000_000)) == 6_000_000
+    assert settings.resolved_reward_switch_steps(ppo_jump.Args(legs=2, total_timesteps=9_000_000)) == 3_857_142
     args = dict(legs=2, t_e=100.0, curriculum_steps=512, total_timesteps=1024, save_every=512)
     run_dir = ppo_jump.train(tiny_args(tmp_path, **args))
     assert json.loads((run_dir / "config.json").read_text())["reward_switch_steps"] == 512 + 512 // 7
@@ -175,17 +190,17 @@ def test_reward_switch_defaults_into_stage_2_per_robot_and_moves_only_before_it_
     ppo_jump.train(tiny_args(tmp_path, **args, resume=True, reward_switch_steps=900))
     config = json.loads((run_dir / "config.json").read_text())
     assert config["reward_switch_steps"] == 900 and config["rescheduled"] == [{"at_step": 512, "from": 585, "to": 900}]
-    with pytest.raises(ppo_jump.UsageError, match="--reward-switch-steps is 600 but the run was made with 900"):
+    with pytest.raises(UsageError, match="--reward-switch-steps is 600 but the run was made with 900"):
         ppo_jump.train(tiny_args(tmp_path, **{**args, "total_timesteps": 2048}, resume=True, reward_switch_steps=600))
 
 
 def test_two_legged_defaults_are_resolved_and_recorded(tmp_path):
     run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=512, save_every=512))
     config = json.loads((run_dir / "config.json").read_text())
-    assert config["exploration"] == "mirror" and config["switch_env_kwargs"] == ppo_jump.SWITCH_DEFAULTS[2]
+    assert config["exploration"] == "mirror" and config["switch_env_kwargs"] == settings.SWITCH_DEFAULTS[2]
     assert config["env_config"]["p_fall"] == 300.0 and config["env_config"]["h_stimulus"] == -0.10
-    assert config["ppo"]["anneal_lr_to"] == ppo_jump.ANNEAL_LR_TO[2] > 0
-    assert config["env_kwargs"] == ppo_jump.TRAIN_ENV_DEFAULTS[2] and config["env_config"]["randomize_dynamics"] == 0.15
+    assert config["ppo"]["anneal_lr_to"] == settings.ANNEAL_LR_TO[2] > 0
+    assert config["env_kwargs"] == settings.TRAIN_ENV_DEFAULTS[2] and config["env_config"]["randomize_dynamics"] == 0.15
     assert config["env_config"]["heading_frame"] is True and config["env_config"]["theta_d_clip"] == 25.0
     assert config["env_config"]["observe_spot"] is True
     assert config["symmetric_policy"] is True
@@ -199,50 +214,73 @@ def test_two_legged_defaults_are_resolved_and_recorded(tmp_path):
     given = ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=512, save_every=512, run_name="given",
                                      env_kwargs='{"randomize_dynamics": 0.05, "k_h": 40}', anneal_lr_to=1.0))
     config = json.loads((given / "config.json").read_text())
-    assert config["env_kwargs"] == {**ppo_jump.TRAIN_ENV_DEFAULTS[2], "randomize_dynamics": 0.05, "k_h": 40}
+    assert config["env_kwargs"] == {**settings.TRAIN_ENV_DEFAULTS[2], "randomize_dynamics": 0.05, "k_h": 40}
     assert config["ppo"]["anneal_lr_to"] == 1.0
     # the same command resumes: --env-kwargs is the one given, before the robot's defaults were added to it
     some = dict(legs=2, total_timesteps=512, save_every=512, run_name="some", env_kwargs='{"k_h": 40}')
     ppo_jump.train(tiny_args(tmp_path, **some))
     ppo_jump.train(tiny_args(tmp_path, **{**some, "total_timesteps": 1024}, resume=True))
     config = json.loads((tmp_path / "some" / "config.json").read_text())
-    assert config["env_kwargs"] == {**ppo_jump.TRAIN_ENV_DEFAULTS[2], "k_h": 40} and len(config["resumed"]) == 1
-    with pytest.raises(ppo_jump.UsageError, match=re.escape("--env-kwargs is {'k_h': 50} but the run was made with")):
+    assert config["env_kwargs"] == {**settings.TRAIN_ENV_DEFAULTS[2], "k_h": 40} and len(config["resumed"]) == 1
+    with pytest.raises(UsageError, match=re.escape("--env-kwargs is {'k_h': 50} but the run was made with")):
         ppo_jump.train(tiny_args(tmp_path, **{**some, "total_timesteps": 1024, "env_kwargs": '{"k_h": 50}'},
                                  resume=True))  # fmt: skip
 
 
-def test_a_run_saved_before_a_setting_existed_resumes_without_it(tmp_path, capsys):
-    """A run made before --exploration and --switch-env-kwargs existed goes on as it was made, not with
-    today's two-legged defaults."""
+def test_a_run_saved_before_a_learning_setting_existed_is_refused_naming_its_commit(tmp_path):
+    """A run made before --exploration existed does not go on under today's default for it: its resume is
+    refused in one line that names the commit to continue it with."""
+    run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=512, save_every=512))
+    ckpt_path = run_dir / "checkpoints" / "ckpt_000000512.pt"
+    ckpt = torch.load(ckpt_path, weights_only=True)
+    commit = ckpt["config"]["git_commit"]
+    del ckpt["config"]["exploration"]
+    torch.save(ckpt, ckpt_path)
+    refusal = ("--resume: the run predates --exploration; continue it with the code that made it "
+               f"(git checkout {commit})")
+    with pytest.raises(UsageError, match=re.escape(refusal)):
+        settings.resume_settings(tiny_args(tmp_path, legs=2, total_timesteps=1024, resume=True), dict(ckpt["config"]))
+    with pytest.raises(UsageError, match=re.escape(refusal)):
+        ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=1024, save_every=512, resume=True))
+    assert "resumed" not in json.loads((run_dir / "config.json").read_text())
+    r = run_cli("--legs", "2", "--results-dir", str(tmp_path), "--resume")
+    assert r.returncode == 2 and r.stderr.strip() == f"error: {refusal}", r.stderr
+
+
+def test_a_run_saved_before_an_env_setting_existed_resumes_in_its_own_env(tmp_path):
+    """A run whose env config predates an env setting (soft_gates) and the two-legged TRAIN_ENV_DEFAULTS goes
+    on in the env it was made in, the newer setting at its default, not with today's two-legged defaults."""
     run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=512, save_every=512,
                                        exploration="independent", switch_env_kwargs="{}",
                                        env_kwargs='{"observe_spot": false}'))  # fmt: skip
     ckpt_path = run_dir / "checkpoints" / "ckpt_000000512.pt"
     ckpt = torch.load(ckpt_path, weights_only=True)
-    for name in ("exploration", "switch_env_kwargs", "init_from", "anneal_lr_to"):
-        del ckpt["config"][name]
     ckpt["config"]["env_kwargs"] = {}  # before the two-legged TRAIN_ENV_DEFAULTS existed
     ckpt["config"]["env_config"].update(randomize_dynamics=0.0, heading_frame=False, theta_d_clip=None)
-    del ckpt["config"]["env_config"]["soft_gates"]  # an env argument added since
+    del ckpt["config"]["env_config"]["soft_gates"]  # an env setting added since
     torch.save(ckpt, ckpt_path)
     args = tiny_args(tmp_path, legs=2, total_timesteps=1024, save_every=512, resume=True)
-    ppo_jump.resume_settings(args, dict(ckpt["config"]))
-    saved = (args.exploration, args.switch_env_kwargs, args.init_from, args.anneal_lr_to)
-    assert saved == ("independent", "{}", None, 0)
-    ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=1024, save_every=512, resume=True))
+    settings.resume_settings(args, dict(ckpt["config"]))
+    assert (args.exploration, args.switch_env_kwargs, args.env_kwargs) == ("independent", "{}", "{}")
+    made = []
+
+    def recording_env(**kw):
+        made.append(kw)
+        return RangerJumpEnv(**kw)
+
+    ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=1024, save_every=512, resume=True),
+                   make_env=recording_env)  # fmt: skip
+    assert made and all(kw["randomize_dynamics"] == 0.0 and kw["heading_frame"] is False and kw["theta_d_clip"] is None
+                        and kw.get("soft_gates", False) is False for kw in made)  # fmt: skip
     config = json.loads((run_dir / "config.json").read_text())
-    assert "exploration" not in config and len(config["resumed"]) == 1
+    assert config["exploration"] == "independent" and len(config["resumed"]) == 1
     assert config["env_kwargs"] == {} and config["env_config"]["randomize_dynamics"] == 0.0
-    out = capsys.readouterr().out
-    assert "note: the run predates env argument(s) soft_gates; it keeps them at their defaults" in out
-    assert "defaults differ" not in out
-    with pytest.raises(ppo_jump.UsageError, match="--exploration is mirror but the run was made with independent"):
+    with pytest.raises(UsageError, match="--exploration is mirror but the run was made with independent"):
         ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=2048, resume=True, exploration="mirror"))
 
 
 def test_vec_env_workers_switch_every_env():
-    envs = ppo_jump.VecEnv(6, 3, 2, 1, 100.0, {}, seed=0)
+    envs = vecenv.VecEnv(6, 3, 2, 1, 100.0, {}, seed=0)
     try:
         obs = envs.reset()
         assert obs.shape == (6, 75)
@@ -273,7 +311,7 @@ def test_the_rollout_actor_is_the_torch_actor():
 def test_mirror_exploration_is_a_correlated_gaussian(tmp_path):
     basis = ppo_jump.mirror_basis(16)
     np.testing.assert_allclose(basis.T @ basis, np.eye(16), atol=1e-12)  # orthonormal
-    env = ppo_jump.RangerJumpEnv(legs=2, torque_limit=50.0)
+    env = RangerJumpEnv(legs=2, torque_limit=50.0)
     # "alike": a left-leg change comes with its mirror image on the right (HAA: the opposite angle)
     for col in range(8):
         a = np.clip(0.3 * basis[:, col] * np.sqrt(2), -1, 1)
@@ -299,7 +337,7 @@ def test_mirror_exploration_is_a_correlated_gaussian(tmp_path):
     np.testing.assert_allclose(dist.entropy(), entropy.double(), rtol=1e-5)
     run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, t_a=50.0, total_timesteps=1024, save_every=512,
                                        exploration="mirror"))  # fmt: skip
-    ckpt = ppo_jump.load_checkpoint(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
+    ckpt = runfolder.load_checkpoint(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
     assert ckpt["config"]["exploration"] == "mirror"
     assert ppo_jump.agent_from_checkpoint(ckpt).noise_basis is not None
     first = rows(run_dir / "train.csv")[0]
@@ -307,7 +345,7 @@ def test_mirror_exploration_is_a_correlated_gaussian(tmp_path):
 
 
 def test_a_symmetric_policy_acts_on_the_mirrored_state_with_the_mirrored_action(tmp_path):
-    op, os_, ap, as_ = ppo_jump.mirror_maps(2)
+    op, os_, ap, as_ = mirror_maps(2)
     torch.manual_seed(0)
     agent = ppo_jump.Agent(136, 16, 32, -0.5, ppo_jump.mirror_basis(16), symmetric=True)
     with torch.no_grad():
@@ -337,12 +375,12 @@ def test_a_symmetric_policy_acts_on_the_mirrored_state_with_the_mirrored_action(
         assert (plain.get_value(z_t) - plain.get_value(agent.normalize(torch.from_numpy(mirrored)))).abs().max() > 1e-3
     run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, t_a=50.0, total_timesteps=1024, save_every=512,
                                        symmetric_policy="on"))  # fmt: skip
-    ckpt = ppo_jump.load_checkpoint(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
+    ckpt = runfolder.load_checkpoint(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
     assert ckpt["config"]["symmetric_policy"] is True and ckpt["config"]["ppo"]["symmetric_policy"] is True
     loaded = ppo_jump.agent_from_checkpoint(ckpt)
     assert loaded.mirror is not None
     act, cfg = ppo_jump.load_policy(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
-    op, os_, ap, as_ = ppo_jump.mirror_maps(2, observe_spot=cfg["env_config"]["observe_spot"])  # as it was trained
+    op, os_, ap, as_ = mirror_maps(2, observe_spot=cfg["env_config"]["observe_spot"])  # as it was trained
     obs = np.random.default_rng(1).normal(0, 2, (1, len(op)))
     np.testing.assert_allclose(act(obs[:, op] * os_), act(obs)[ap] * as_, atol=1e-5)
 
@@ -351,18 +389,18 @@ def test_a_run_that_observes_its_spot_trains_symmetric_and_replays_with_it(tmp_p
     run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, t_a=50.0, total_timesteps=512, save_every=512,
                                        env_kwargs='{"observe_spot": true}'))  # fmt: skip
     path = sorted((run_dir / "checkpoints").glob("*.pt"))[-1]
-    ckpt = ppo_jump.load_checkpoint(path)
+    ckpt = runfolder.load_checkpoint(path)
     assert ckpt["config"]["env_config"]["observe_spot"] is True
     loaded = ppo_jump.agent_from_checkpoint(ckpt)
-    op, os_, ap, as_ = ppo_jump.mirror_maps(2, observe_spot=True)
+    op, os_, ap, as_ = mirror_maps(2, observe_spot=True)
     assert loaded.obs_rms.mean.shape == (138,) and torch.equal(loaded.mirror[0], torch.as_tensor(op))
     obs = np.random.default_rng(0).normal(0, 1, (1, 138))
     act, cfg = ppo_jump.load_policy(path)
     np.testing.assert_allclose(act(obs[:, op] * os_), act(obs)[ap] * as_, atol=1e-5)  # the offset mirrors too
-    env = evaluate.jump_test_env(2, 50.0, 1.0, cfg["env_config"])
+    env = jumptest.jump_test_env(2, 50.0, 1.0, cfg["env_config"])
     assert env.observation_space.shape == (138,)  # a jump test observes the spot as the run did
     env.close()
-    assert evaluate.jump_test(act, 2, 50.0, 1.0, cfg["env_config"], seed=0)["airtime"] >= 0.0
+    assert jumptest.jump_test(act, 2, 50.0, 1.0, cfg["env_config"], seed=0)["airtime"] >= 0.0
 
 
 def test_symmetric_policy_needs_two_legs():
@@ -373,24 +411,24 @@ def test_symmetric_policy_needs_two_legs():
 
 
 def test_symmetric_policy_auto_is_on_for_two_legs_and_a_run_keeps_its_own(tmp_path):
-    assert [ppo_jump.resolved_symmetric_policy(legs, "auto") for legs in (1, 2)] == [False, True]
-    assert ppo_jump.resolved_symmetric_policy(2, "off") is False and ppo_jump.resolved_symmetric_policy(2, True)
+    assert [settings.resolved_symmetric_policy(legs, "auto") for legs in (1, 2)] == [False, True]
+    assert settings.resolved_symmetric_policy(2, "off") is False and settings.resolved_symmetric_policy(2, True)
     run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=512, save_every=512, symmetric_policy="off"))
     assert json.loads((run_dir / "config.json").read_text())["symmetric_policy"] is False
-    saved = dict(ppo_jump.load_checkpoint(run_dir / "checkpoints" / "ckpt_000000512.pt")["config"])
+    saved = dict(runfolder.load_checkpoint(run_dir / "checkpoints" / "ckpt_000000512.pt")["config"])
     for given, kept in (("auto", False), ("off", False)):  # left out, or the run's own: the run's own
         args = tiny_args(tmp_path, legs=2, total_timesteps=1024, resume=True, symmetric_policy=given)
-        ppo_jump.resume_settings(args, dict(saved))
+        settings.resume_settings(args, dict(saved))
         assert args.symmetric_policy is kept
-    with pytest.raises(ppo_jump.UsageError, match="--symmetric-policy is True but the run was made with False"):
-        ppo_jump.resume_settings(tiny_args(tmp_path, legs=2, resume=True, symmetric_policy="on"), dict(saved))
+    with pytest.raises(UsageError, match="--symmetric-policy is True but the run was made with False"):
+        settings.resume_settings(tiny_args(tmp_path, legs=2, resume=True, symmetric_policy="on"), dict(saved))
 
 
 # ---------------------------------------------------------------- reproducibility
 def test_same_seed_same_train_csv_whoever_steps_the_envs(tmp_path):
     def content(run_dir):
         return [
-            {k: v for k, v in r.items() if k not in ppo_jump.WALL_CLOCK_COLUMNS} for r in rows(run_dir / "train.csv")
+            {k: v for k, v in r.items() if k not in runfolder.WALL_CLOCK_COLUMNS} for r in rows(run_dir / "train.csv")
         ]
 
     kw = dict(t_e=100.0, curriculum_steps=1024, total_timesteps=2048, save_every=1024)
@@ -463,7 +501,7 @@ def test_ctrl_c_writes_a_checkpoint_and_exits_cleanly(tmp_path):
 
 def test_existing_run_is_not_overwritten(tmp_path):
     ppo_jump.train(tiny_args(tmp_path, total_timesteps=512, save_every=512))
-    with pytest.raises(ppo_jump.UsageError, match="--resume"):
+    with pytest.raises(UsageError, match="--resume"):
         ppo_jump.train(tiny_args(tmp_path, total_timesteps=512, save_every=512))
 
 
@@ -479,8 +517,15 @@ def test_existing_run_is_not_overwritten(tmp_path):
          "--curriculum-steps must lie between"),
         (["--env-kwargs", '{"k_hh": 1}'], "unknown argument"),
         (["--env-kwargs", "not json"], "must be a JSON object"),
-        (["--jump-test", "/nonexistent/ckpt.pt"], "does not exist"),
-        (["--jump-test", "/nonexistent/ckpt.pt", "--robustness"], "does not exist"),
+        (["--jump-test", "/nonexistent/ckpt.pt"],
+         "error: --jump-test moved to evaluate.py: python evaluate.py jump-test CKPT"),
+        (["--robustness"], "error: --robustness moved to evaluate.py: python evaluate.py robustness CKPT"),
+        (["--env-kwargs", '{"soft_yaw": true}'], "unknown argument(s) ['soft_yaw']"),  # removed
+        (["--env-kwargs", '{"reset_drop_height": 0.3}'], "unknown argument(s) ['reset_drop_height']"),  # removed
+        (["--env-kwargs", '{"obs_noise": 0.02}'], "--env-kwargs: obs_noise probe a trained policy"),
+        (["--legs", "2", "--env-kwargs", '{"push_force": 50, "reset_yaw": 30}'],
+         "--env-kwargs: push_force, reset_yaw probe a trained policy"),
+        (["--reward-switch-steps", "0"], "--reward-switch-steps must be > 0"),
         (["--env-kwargs", '{"k_h": "abc"}'], "k_h must be a finite number"),
         (["--env-kwargs", '{"physics_hz": 333}'], "physics_hz (333) must be a positive multiple"),
         (["--env-kwargs", '{"legs": 2}'], "unknown argument"),
@@ -512,14 +557,15 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, flags, message):
 
 
 def test_a_run_folder_in_training_is_refused_to_a_second_trainer(tmp_path, capsys):
-    lock = ppo_jump.lock_run_folder(tmp_path / "1leg_ta50_s1")
-    with pytest.raises(ppo_jump.UsageError, match="being trained by another process right now"):
+    lock = runfolder.lock_run_folder(tmp_path / "1leg_ta50_s1")
+    with pytest.raises(UsageError, match="being trained by another process right now"):
         ppo_jump.train(tiny_args(tmp_path, total_timesteps=512, save_every=512, run_name="1leg_ta50_s1"))
     assert not (tmp_path / "1leg_ta50_s1" / "checkpoints").exists()
     lock.close()  # the first trainer ends: the folder is free
     ppo_jump.train(tiny_args(tmp_path, total_timesteps=512, save_every=512, run_name="1leg_ta50_s1", resume=True))
     out = capsys.readouterr().out
-    assert "holds no checkpoint yet, so there is nothing to continue: starting a new run" in out
+    assert f"--resume: {tmp_path / '1leg_ta50_s1'} holds no run to continue" in out
+    assert "starting a new run there" in out
     assert "starting it afresh" not in out  # the lock file alone is no stopped run
     ppo_jump.train(tiny_args(tmp_path, total_timesteps=1024, save_every=512, run_name="1leg_ta50_s1", resume=True))
 
@@ -527,8 +573,9 @@ def test_a_run_folder_in_training_is_refused_to_a_second_trainer(tmp_path, capsy
 def test_corrupt_checkpoint_is_reported(tmp_path):
     bad = tmp_path / "ckpt_000000512.pt"
     bad.write_bytes(b"not a checkpoint at all")
-    r = run_cli("--jump-test", str(bad))
+    r = run_evaluate("jump-test", str(bad))
     assert r.returncode == 2 and "corrupt" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     run_dir = tmp_path / "runs" / "1leg_ta60_s1"
     (run_dir / "checkpoints").mkdir(parents=True)
     (run_dir / "checkpoints" / bad.name).write_bytes(b"\x80\x02garbage")
@@ -539,21 +586,24 @@ def test_corrupt_checkpoint_is_reported(tmp_path):
 def test_jump_test_cli_on_a_checkpoint(tmp_path):
     run_dir = ppo_jump.train(tiny_args(tmp_path, total_timesteps=512, save_every=512))
     gif = tmp_path / "jump.gif"
-    r = run_cli("--jump-test", str(run_dir / "checkpoints" / "ckpt_000000512.pt"), "--eval-seconds", "0.4",
-                "--gif", str(gif))  # fmt: skip
+    ckpt = str(run_dir / "checkpoints" / "ckpt_000000512.pt")
+    r = run_evaluate("jump-test", ckpt, "--seconds", "0.4", "--gif", str(gif))
     assert r.returncode == 0, r.stderr
     result = json.loads(r.stdout.splitlines()[0])
     assert set(result) >= {"max_jump_height", "max_foot_clearance", "airtime", "num_jumps", "fell"}
     assert gif.stat().st_size > 1000
-    r = run_cli("--jump-test", str(run_dir / "checkpoints" / "ckpt_000000512.pt"), "--eval-seconds", "0.4",
-                "--test-seeds", "3")  # fmt: skip
+    r = run_evaluate("jump-test", ckpt, "--seconds", "0.4", "--seeds", "3")
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert [json.loads(line)["seed"] for line in lines[:3]] == [0, 1, 2]
     fell = sum(json.loads(line)["fell"] for line in lines[:3])
     assert lines[3].startswith(f"{3 - fell} of 3 tests without a fall")
-    r = run_cli("--jump-test", str(run_dir / "checkpoints" / "ckpt_000000512.pt"), "--test-seeds", "-1")
-    assert r.returncode == 2 and r.stderr.startswith("error: --test-seeds") and "Traceback" not in r.stderr
+    r = run_evaluate("jump-test", ckpt, "--seeds", "-1")
+    assert r.returncode == 2 and r.stderr.startswith("error: --seeds") and "Traceback" not in r.stderr
+    # the trainer's old flag points there, in one line
+    r = run_cli("--jump-test", ckpt, "--eval-seconds", "0.4")
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+        "error: --jump-test moved to evaluate.py: python evaluate.py jump-test CKPT (see python evaluate.py --help)"]
 
 
 # ---------------------------------------------------------------- PPO on tasks with known answers
@@ -604,7 +654,9 @@ def test_ppo_learns_to_copy_its_observation(tmp_path):
     args = tiny_args(tmp_path, num_envs=8, num_steps=64, num_minibatches=4, update_epochs=10, learning_rate=3e-3,
                      total_timesteps=30 * 512, save_every=10**6, init_log_std=-0.5)  # fmt: skip
     run_dir = ppo_jump.train(args, make_env=CopyTargetEnv)
-    act, _ = ppo_jump.load_policy(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
+    # not load_policy: that checks the networks against a Ranger robot's inputs and actions, and this task has 2
+    ckpt = runfolder.load_checkpoint(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
+    act = ppo_jump.policy_of(ppo_jump.agent_from_checkpoint(ckpt))
     xs = np.random.default_rng(0).uniform(-1, 1, (200, 2)).astype(np.float32)
     mse = float(np.mean([(act(x) - x) ** 2 for x in xs]))
     assert mse < 0.02, f"PPO did not learn the identity (mse {mse:.3f}; doing nothing scores 0.33)"
@@ -625,7 +677,7 @@ def test_time_limit_is_bootstrapped(tmp_path):
                      env_kwargs=json.dumps({}), anneal_lr=False)  # fmt: skip
     # episodes of 2 steps: without bootstrapping the value could not exceed 1 + gamma = 1.9
     run_dir = ppo_jump.train(args, make_env=lambda **kw: ConstantRewardEnv(**{**kw, "episode_seconds": 0.04}))
-    ckpt = ppo_jump.load_checkpoint(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
+    ckpt = runfolder.load_checkpoint(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
     agent = ppo_jump.agent_from_checkpoint(ckpt)
     with torch.no_grad():
         value = agent.get_value(agent.normalize(torch.zeros(1, 2))).item()
@@ -643,47 +695,40 @@ def test_checkpoint_loads_with_weights_only(tmp_path):
 
 # ---------------------------------------------------------------- replaying what was trained
 def test_config_records_every_env_argument_and_a_changed_default_replays_the_same(tmp_path, monkeypatch):
-    import inspect
-
-    import ranger_env
-
     args = tiny_args(tmp_path, total_timesteps=512, save_every=512, env_kwargs=json.dumps({"k_h": 50.0}))
     run_dir = ppo_jump.train(args)
     config = json.loads((run_dir / "config.json").read_text())
-    every = set(inspect.signature(ranger_env.RangerJumpEnv.__init__).parameters) - {"self"}
-    assert set(config["env_config"]) == every - set(ppo_jump.NOT_ENV_KWARGS)
+    every = {f.name for f in dataclasses.fields(ranger_env.EnvConfig)}
+    assert set(config["env_config"]) == every == set(ranger_env.ENV_SETTINGS)
     assert config["env_config"]["k_h"] == 50.0 and config["env_config"]["physics_hz"] == 1000
     ckpt = run_dir / "checkpoints" / "ckpt_000000512.pt"
     act, cfg = ppo_jump.load_policy(ckpt)
-    before = ppo_jump.jump_test(act, 1, cfg["t_a"], 1.0, ppo_jump.env_config_of(cfg), seed=0)
+    before = jumptest.jump_test(act, 1, cfg["t_a"], 1.0, settings.resolve_run_config(cfg)["env_config"], seed=0)
+
     # a later version of the env changes two defaults: the checkpoint must still replay as trained
-    defaults = ranger_env.RangerJumpEnv.__init__.__kwdefaults__
-    monkeypatch.setattr(ranger_env.RangerJumpEnv.__init__, "__kwdefaults__",
-                        {**defaults, "physics_hz": 250, "friction": 0.5})  # fmt: skip
+    @dataclasses.dataclass(frozen=True)
+    class LaterConfig(ranger_env.EnvConfig):
+        physics_hz: int = 250
+        friction: float = 0.5
+
+    monkeypatch.setattr(ranger_env, "EnvConfig", LaterConfig)
     assert ranger_env.resolved_config({})["physics_hz"] == 250  # the default really changed
+    assert RangerJumpEnv().config["friction"] == 0.5
     act, cfg = ppo_jump.load_policy(ckpt)
-    after = ppo_jump.jump_test(act, 1, cfg["t_a"], 1.0, ppo_jump.env_config_of(cfg), seed=0)
+    after = jumptest.jump_test(act, 1, cfg["t_a"], 1.0, settings.resolve_run_config(cfg)["env_config"], seed=0)
     assert after == before
 
 
-def test_init_from_starts_a_new_run_from_a_checkpoints_networks(tmp_path):
-    src = ppo_jump.train(tiny_args(tmp_path, total_timesteps=512, save_every=512, run_name="src"))
-    ckpt = src / "checkpoints" / "ckpt_000000512.pt"
-    trained = torch.load(ckpt, weights_only=True)
-    args = tiny_args(tmp_path, total_timesteps=512, save_every=512, run_name="ft", init_from=str(ckpt),
-                     env_kwargs=json.dumps({"v_max": 0.3}))  # fmt: skip
-    ft = ppo_jump.train(args)
-    start = torch.load(ft / "checkpoints" / "ckpt_000000000.pt", weights_only=True)
-    for name, value in trained["agent"].items():  # the new run's step 0 is the old run's policy
-        assert torch.equal(start["agent"][name], value), name
-    assert start["ret_rms"] == trained["ret_rms"] and start["global_step"] == 0
-    config = json.loads((ft / "config.json").read_text())
-    assert config["init_from"] == str(ckpt) and config["env_config"]["v_max"] == 0.3
-    fresh = ppo_jump.train(tiny_args(tmp_path, total_timesteps=512, save_every=512, run_name="fresh"))
-    fresh_start = torch.load(fresh / "checkpoints" / "ckpt_000000000.pt", weights_only=True)
-    assert not all(torch.equal(fresh_start["agent"][k], start["agent"][k]) for k in start["agent"])  # not by chance
-    r = run_cli("--legs", "2", "--init-from", str(ckpt), "--results-dir", str(tmp_path / "x"))
-    assert r.returncode == 2 and "--legs 1" in r.stderr and "Traceback" not in r.stderr, r.stderr
+def test_a_saved_env_config_with_a_removed_option_replays_only_at_its_off_value():
+    """soft_yaw and reset_drop_height are gone: a saved run that had them off replays without them; one that
+    used them is refused, naming the commit where they last existed."""
+    saved = settings.resolve_run_config({"legs": 2, "t_a": 50.0})["env_config"]
+    assert "soft_yaw" not in saved and "reset_drop_height" not in saved
+    old = {**saved, "soft_yaw": False, "reset_drop_height": 0.0}
+    assert settings.resolve_run_config({"legs": 2, "t_a": 50.0, "env_config": old})["env_config"] == saved
+    for name, value in (("soft_yaw", True), ("reset_drop_height", 0.3)):
+        with pytest.raises(UsageError, match=rf"trained with {name}, an option since removed; .*git checkout 84cfda2"):
+            settings.resolve_run_config({"legs": 2, "t_a": 50.0, "env_config": {**saved, name: value}})
 
 
 def test_resume_with_other_env_settings_is_refused(tmp_path):
@@ -695,34 +740,21 @@ def test_resume_with_other_env_settings_is_refused(tmp_path):
 
 def test_a_resume_refuses_a_flag_named_at_its_default_and_extends_to_the_default_length(tmp_path):
     run_dir = ppo_jump.train(tiny_args(tmp_path, t_a=100.0, total_timesteps=512, save_every=512))
-    saved = ppo_jump.load_checkpoint(run_dir / "checkpoints" / "ckpt_000000512.pt")["config"]
-    named = ppo_jump.flags_given(["--t-a", "50", "--resume", "--total-timesteps=30000000", "--no-anneal-lr", "--",
-                                  "--seed"])  # fmt: skip
+    saved = runfolder.load_checkpoint(run_dir / "checkpoints" / "ckpt_000000512.pt")["config"]
+    named = settings.flags_given(["--t-a", "50", "--resume", "--total-timesteps=30000000", "--no-anneal-lr", "--",
+                                  "--seed"], ppo_jump.Args)  # fmt: skip
     assert named == {"t_a", "resume", "total_timesteps", "anneal_lr"}
-    with pytest.raises(ppo_jump.UsageError, match="--t-a is 50.0 but the run was made with 100.0"):  # 50: the default
-        ppo_jump.resume_settings(tiny_args(tmp_path, t_a=50.0, resume=True), dict(saved), 512, named)
+    with pytest.raises(UsageError, match="--t-a is 50.0 but the run was made with 100.0"):  # 50: the default
+        settings.resume_settings(tiny_args(tmp_path, t_a=50.0, resume=True), dict(saved), 512, named)
     args = tiny_args(tmp_path, resume=True, total_timesteps=30_000_000)  # the default length, named
-    ppo_jump.resume_settings(args, dict(saved), 512, frozenset({"resume", "total_timesteps"}))
+    settings.resume_settings(args, dict(saved), 512, frozenset({"resume", "total_timesteps"}))
     assert args.t_a == 100.0 and args.total_timesteps == 30_000_000
     args = tiny_args(tmp_path, resume=True, total_timesteps=30_000_000)  # left out: the run's own length
-    ppo_jump.resume_settings(args, dict(saved), 512, frozenset({"resume"}))
+    settings.resume_settings(args, dict(saved), 512, frozenset({"resume"}))
     assert args.total_timesteps == 512
 
 
-def test_a_fine_tuned_run_resumes_after_its_source_checkpoint_is_gone(tmp_path):
-    import shutil
-
-    source = ppo_jump.train(tiny_args(tmp_path, run_name="source", total_timesteps=512, save_every=512))
-    tuned = ppo_jump.train(tiny_args(tmp_path, run_name="tuned", total_timesteps=512, save_every=512,
-                                     init_from=str(source / "checkpoints" / "ckpt_000000512.pt")))  # fmt: skip
-    shutil.rmtree(source)
-    ppo_jump.train(tiny_args(tmp_path, run_name="tuned", total_timesteps=1024, save_every=512, resume=True))
-    assert (tuned / "checkpoints" / "ckpt_000001024.pt").is_file()
-
-
 def test_robustness_report_is_written_into_the_run_folder(tmp_path):
-    import evaluate
-
     args = tiny_args(tmp_path, total_timesteps=512, save_every=512)
     run_dir = ppo_jump.train(args)
     path = evaluate.write_report(run_dir / "checkpoints" / "ckpt_000000512.pt", seeds=2, seconds=0.4)
@@ -743,7 +775,7 @@ def test_resume_may_change_the_switch_reward_only_while_the_switch_is_ahead(tmp_
     ppo_jump.train(tiny_args(tmp_path, **args, resume=True, switch_env_kwargs='{"v_max": 0.08}'))
     config = json.loads((run_dir / "config.json").read_text())
     assert config["switch_env_kwargs"] == {"v_max": 0.08}
-    assert config["switch_changed"] == [{"at_step": 512, "from": ppo_jump.SWITCH_DEFAULTS[2], "to": {"v_max": 0.08}}]
-    with pytest.raises(ppo_jump.UsageError, match="--switch-env-kwargs is .* but the run was made with"):
+    assert config["switch_changed"] == [{"at_step": 512, "from": settings.SWITCH_DEFAULTS[2], "to": {"v_max": 0.08}}]
+    with pytest.raises(UsageError, match="--switch-env-kwargs is .* but the run was made with"):
         ppo_jump.train(tiny_args(tmp_path, **{**args, "total_timesteps": 2048}, resume=True,
                                  switch_env_kwargs='{"v_max": 0.2}'))  # at 1024 the switch has happened

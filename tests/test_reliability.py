@@ -16,9 +16,12 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from test_ppo import CLI_RUN, rows, run_cli, tiny_args, wait_for_rows  # noqa: E402
+from test_ppo import CLI_RUN, rows, run_cli, run_evaluate, tiny_args, wait_for_rows  # noqa: E402
 
+import jumptest  # noqa: E402
 import ppo_jump  # noqa: E402
+import runfolder  # noqa: E402
+import vecenv  # noqa: E402
 
 
 def start(tmp_path: Path, *extra: str, **popen) -> subprocess.Popen:
@@ -130,12 +133,12 @@ def test_resume_takes_the_runs_settings_and_refuses_other_ones(tmp_path):
 def test_resumed_env_seeds_do_not_repeat_other_runs(monkeypatch, tmp_path):
     seen = {}
 
-    class Recorder(ppo_jump.VecEnv):
+    class Recorder(vecenv.VecEnv):
         def __init__(self, num_envs, num_groups, num_workers, legs, limit, env_config, seed, make_env):
             seen.setdefault(tmp_path.name, []).append(seed)
             super().__init__(num_envs, num_groups, num_workers, legs, limit, env_config, seed, make_env)
 
-    monkeypatch.setattr(ppo_jump, "VecEnv", Recorder)
+    monkeypatch.setattr(ppo_jump, "VecEnv", Recorder)  # where the trainer looks it up
     ppo_jump.train(tiny_args(tmp_path, seed=1, total_timesteps=512, save_every=512))
     ppo_jump.train(tiny_args(tmp_path, seed=1, total_timesteps=1024, save_every=512, resume=True, run_name=None))
     fresh, resumed = seen[tmp_path.name][0], seen[tmp_path.name][1]
@@ -152,10 +155,10 @@ def test_jump_test_of_a_checkpoint_that_does_not_fit_together(tmp_path):
     no_key = {**ckpt, "config": {k: v for k, v in ckpt["config"].items() if k != "t_a"}}
     torch.save(no_key, tmp_path / "key.pt")
     for name in ("shape.pt", "key.pt"):
-        r = run_cli("--jump-test", str(tmp_path / name))
+        r = run_evaluate("jump-test", str(tmp_path / name))
         assert r.returncode == 2 and "does not fit together" in r.stderr and "Traceback" not in r.stderr, r.stderr
-    r = run_cli("--jump-test", str(run_dir / "checkpoints" / "ckpt_000000512.pt"), "--eval-seconds", "nan")
-    assert r.returncode == 2 and "--eval-seconds" in r.stderr and "Traceback" not in r.stderr
+    r = run_evaluate("jump-test", str(run_dir / "checkpoints" / "ckpt_000000512.pt"), "--seconds", "nan")
+    assert r.returncode == 2 and "--seconds" in r.stderr and "Traceback" not in r.stderr
 
 
 class ScriptedAirEnv:
@@ -186,31 +189,31 @@ class ScriptedAirEnv:
 
 
 def test_flights_end_in_a_landing_and_see_every_substep():
-    result = ppo_jump.jump_test(lambda obs: obs, 1, 50.0, 1.0, {}, make_env=ScriptedAirEnv)
+    result = jumptest.jump_test(lambda obs: obs, 1, 50.0, 1.0, {}, make_env=ScriptedAirEnv)
     # the first flight (3 steps) counts; the second is split by a touch at a substep into two short
     # ones (< 0.06 s each); the last one has not landed when the test ends
     assert result["num_jumps"] == 1 and result["fell"] == 0
 
 
 def test_a_second_run_takes_its_share_of_the_cores(monkeypatch, tmp_path):
-    monkeypatch.setattr(ppo_jump, "RUNS_DIR", tmp_path)
-    monkeypatch.setattr(ppo_jump.os, "sched_getaffinity", lambda pid: {0, 1})
+    monkeypatch.setattr(runfolder, "RUNS_DIR", tmp_path)
+    monkeypatch.setattr(runfolder.os, "sched_getaffinity", lambda pid: {0, 1})
     monkeypatch.delenv("SLURM_CPUS_PER_TASK", raising=False)
     alone = ppo_jump.Args()
-    assert "CPU budget 2" in ppo_jump.cpu_setup(alone)
+    assert "CPU budget 2" in runfolder.cpu_setup(alone)
     assert (alone.num_workers, alone.update_threads) == (2, 1)
     (tmp_path / f"{os.getppid()}.run").write_text("another run")  # a live process: pytest's parent
     (tmp_path / "999999999.run").write_text("a run that died without cleaning up")
     beside = ppo_jump.Args()
-    assert "shared with 1 other run" in ppo_jump.cpu_setup(beside)
+    assert "shared with 1 other run" in runfolder.cpu_setup(beside)
     assert (beside.cpus, beside.num_workers, beside.update_threads) == (1, 0, 1)
     assert not (tmp_path / "999999999.run").exists()
     monkeypatch.setenv("SLURM_CPUS_PER_TASK", "4")
     slurm = ppo_jump.Args()
-    ppo_jump.cpu_setup(slurm)
+    runfolder.cpu_setup(slurm)
     assert slurm.cpus == 2  # 4 cores given by Slurm, shared with the one live run
     given = ppo_jump.Args(cpus=1, num_workers=0, update_threads=1)
-    assert "CPU budget 1 (--cpus)" in ppo_jump.cpu_setup(given)
+    assert "CPU budget 1 (--cpus)" in runfolder.cpu_setup(given)
 
 
 def test_benchmark_refuses_flags_that_measure_nothing():

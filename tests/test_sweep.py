@@ -196,6 +196,9 @@ def test_a_run_is_finished_only_once_its_last_checkpoint_has_its_jump_test(tmp_p
     ],
 )
 def test_bad_input_gives_one_line(tmp_path, args, message):
+    import settings
+
+    assert sweep.UsageError is settings.UsageError  # one error type for a user's mistake, everywhere
     out = run_sweep("launch", "--out-dir", str(tmp_path), *args)
     assert out.returncode == 2 and message in out.stderr and len(out.stderr.strip().splitlines()) == 1, out.stderr
 

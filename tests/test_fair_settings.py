@@ -1,0 +1,51 @@
+"""A fair comparison: every arm of an experiment runs with the same settings. The resolved configuration of each
+of the paper's eight experiment commands (as the README lists them and sweep.py launches them) differs from the
+others of its robot only in T_E, T_A and what follows from them (the curriculum flag, the run's name)."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+import pytest
+import tyro
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import ppo_jump  # noqa: E402
+import sweep  # noqa: E402
+from settings import resolve_run_config  # noqa: E402
+
+# What may differ between the arms of one robot: the torque limits, and what they name.
+ARM = {"t_e", "t_a", "curriculum", "run_name"}
+
+
+def resolved(argv: list[str]) -> dict:
+    args = tyro.cli(ppo_jump.Args, args=argv)
+    return resolve_run_config({**dataclasses.asdict(args), "curriculum": args.curriculum})
+
+
+@pytest.mark.parametrize("legs", [1, 2])
+@pytest.mark.parametrize("how", ["readme", "sweep"])
+def test_the_arms_of_an_experiment_differ_only_in_their_torque_limits(legs, how, tmp_path):
+    configs = {}
+    for name, (robot, t_e, t_a) in sweep.EXPERIMENTS.items():
+        if robot != legs:
+            continue
+        if how == "readme":  # `python ppo_jump.py --legs L [--t-e T_E] --t-a T_A`, as the README's table
+            argv = ["--legs", str(legs), "--t-a", f"{t_a:g}", *(["--t-e", f"{t_e:g}"] if t_e else [])]
+        else:  # the sweep's command at a smaller scale, resume and speed flags aside
+            spec = sweep.RunSpec(name, 1, 6_000_000, str(tmp_path), 1_000_000)
+            argv = [a for a in spec.command(1)[2:] if a != "--resume"]
+        configs[name] = resolved(argv)
+    assert len(configs) == (5 if legs == 1 else 3)
+    first_name, first = next(iter(configs.items()))
+    for name, cfg in configs.items():
+        differ = {k for k in first.keys() | cfg.keys() if first.get(k) != cfg.get(k)} - ARM
+        assert not differ, f"{name} and {first_name} differ in {sorted(differ)}"
+    # and the resolved env is the whole env: every setting of EnvConfig, the same in every arm
+    from ranger_env import ENV_SETTINGS
+
+    assert set(first["env_config"]) == set(ENV_SETTINGS)
