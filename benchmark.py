@@ -1,9 +1,11 @@
 """Speed of the environment and the trainer: prints numbers, asserts nothing.
 
     python benchmark.py                 # everything, a few minutes on 2 cores
-    python benchmark.py --only env      # one env per robot, and where its step time goes
+    python benchmark.py --only env      # one env alone, a group of robots in one world, where a step's time goes
     python benchmark.py --only env --env-kwargs '{"solver_iterations": 5}'  # ... with other env settings
+    python benchmark.py --only ceiling  # two env processes: groups in one world against single envs
     python benchmark.py --only throughput  # training vs the ceiling of two env processes, where time goes
+    python benchmark.py --only previous --previous ../old  # training against another checkout's, alternating
     python benchmark.py --only openloop # how high the scripted open-loop jump goes (not a speed)
     python benchmark.py --only convergence  # scripted jumps at the defaults vs a 4 kHz, 100-iteration solve
 
@@ -15,14 +17,17 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import json
 import math
 import multiprocessing as mp
 import os
+import subprocess
 import sys
 import tempfile
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -31,23 +36,26 @@ import tyro
 
 import ppo_jump
 from jumptest import open_loop_jump
-from ranger_env import SCRIPTED_JUMPS, STANDING_POSE_DEG, RangerJumpEnv, scripted_jump
+from ranger_env import SCRIPTED_JUMPS, STANDING_POSE_DEG, EnvConfig, RangerJumpEnv, World, scripted_jump, step_robots
 from runfolder import git_commit
 
 
 @dataclass
 class Args:
-    only: Literal["all", "env", "throughput", "openloop", "convergence"] = "all"
-    """which part to measure"""
+    only: Literal["all", "env", "ceiling", "throughput", "previous", "openloop", "convergence"] = "all"
+    """which part to measure ("previous" needs --previous; "all" runs it when --previous is given)"""
     seconds: float = 5.0
     """seconds per measurement of one env, and of the ceiling"""
     rounds: int = 3
-    """throughput: alternating rounds of ceiling and training (medians are reported)"""
+    """ceiling, throughput, previous: alternating rounds (medians are reported)"""
     iterations: int = 9
-    """throughput: PPO iterations of each training round (the first, with the start-up, is not counted)"""
+    """throughput, previous: PPO iterations of each training round (the first, with the start-up, is not counted)"""
     env_kwargs: str = "{}"
-    """env: JSON object of RangerJumpEnv settings to measure instead of the defaults, e.g. the round-1 solve
-    '{"physics_hz": 500, "rotor_inertia": [0, 0, 0, 0]}' or '{"solver_iterations": 5}'"""
+    """env, ceiling: JSON object of RangerJumpEnv settings to measure instead of the defaults, e.g. the round-1
+    solve '{"physics_hz": 500, "rotor_inertia": [0, 0, 0, 0]}' or '{"solver_iterations": 5}'"""
+    previous: str | None = None
+    """previous: another checkout of this project (e.g. `git worktree add ../old COMMIT`), whose trainer is
+    timed against this one's, the same command in turns"""
 
 
 def scripted_actions(env: RangerJumpEnv, mode: str, k: int) -> np.ndarray:
@@ -57,22 +65,51 @@ def scripted_actions(env: RangerJumpEnv, mode: str, k: int) -> np.ndarray:
     return scripted_jump(env, (k % 80) * env.control_dt)
 
 
-def bench_env(legs: int, mode: str, seconds: float, env_kwargs: dict | None = None) -> dict[str, float]:
-    env = RangerJumpEnv(legs=legs, torque_limit=100.0, **(env_kwargs or {}))
-    env.reset(seed=0)
+def bench_env(legs: int, mode: str, seconds: float, env_kwargs: dict | None = None, robots: int = 1) -> dict:
+    """Env steps/s of one env alone (robots 1) or of a group of robots in one World (ranger_env.step_robots),
+    and where a step's time goes."""
+    envs = make_group(legs, robots, True, env_kwargs or {})
+    for i, env in enumerate(envs):
+        env.reset(seed=i)
     steps, falls, start = 0, 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
-        _, _, term, trunc, _ = env.step(scripted_actions(env, mode, steps))
+        falls += step_scripted(envs, mode, steps)
         steps += 1
-        if term or trunc or (mode == "jumping" and steps % 80 == 0):
+    sps = steps * len(envs) / (time.perf_counter() - start)
+    return {"sps": sps, "falls": falls, **breakdown(envs, mode, seconds / 2)}
+
+
+def make_group(legs: int, robots: int, one_world: bool, env_kwargs: dict, spacing: float = 0.0) -> list[RangerJumpEnv]:
+    """`robots` envs, as robots of one World (one_world; on one spot, or `spacing` m apart) or each in a world
+    of its own."""
+    if not one_world:
+        return [RangerJumpEnv(legs=legs, torque_limit=100.0, **env_kwargs) for _ in range(robots)]
+    solve = {k: v for k, v in env_kwargs.items() if k in ("physics_hz", "solver_iterations")}
+    c = dataclasses.replace(EnvConfig(), **solve)
+    world = World(c.physics_hz, c.solver_iterations, spacing=spacing)
+    return [RangerJumpEnv(legs=legs, torque_limit=100.0, world=world, **env_kwargs) for _ in range(robots)]
+
+
+def step_group(envs: list[RangerJumpEnv], actions) -> list[tuple]:
+    """Robots of one World together (ranger_env.step_robots), envs of their own worlds one after another."""
+    if len(envs) > 1 and envs[0]._world is not envs[1]._world:
+        return [env.step(a) for env, a in zip(envs, actions)]
+    return step_robots(envs, actions)
+
+
+def step_scripted(envs: list[RangerJumpEnv], mode: str, k: int) -> int:
+    """Step the robots (each a quarter jump period after the last) and reset the ended; returns the falls."""
+    actions = [scripted_actions(env, mode, k + 20 * i) for i, env in enumerate(envs)]
+    falls = 0
+    for i, (env, (_, _, term, trunc, _)) in enumerate(zip(envs, step_group(envs, actions))):
+        if term or trunc or (mode == "jumping" and (k + 20 * i) % 80 == 79):
             falls += bool(term)
             env.reset()
-    sps = steps / (time.perf_counter() - start)
-    return {"sps": sps, "falls": falls, **breakdown(env, mode, seconds / 2)}
+    return falls
 
 
-def breakdown(env: RangerJumpEnv, mode: str, seconds: float) -> dict[str, float]:
-    """Where a step's time goes: the same rollout again with timers around the env's parts [us/step]."""
+def breakdown(envs: list[RangerJumpEnv], mode: str, seconds: float) -> dict[str, float]:
+    """Where a step's time goes: the same rollout again with timers around the env's parts [us per env step]."""
     spent: dict[str, float] = {}
 
     def timed(name, fn):
@@ -84,60 +121,97 @@ def breakdown(env: RangerJumpEnv, mode: str, seconds: float) -> dict[str, float]
 
         return wrapper
 
-    env._step_sim = timed("stepSimulation", env._step_sim)
-    env._joint_states = timed("getJointStates", env._joint_states)
-    env._motor = timed("setJointMotorControlArray", env._motor)
-    env._pd_substeps = timed("substep loop (eq. 8), all", env._pd_substeps)
-    env._observe = timed("observation + info (eq. 2)", env._observe)
-    env.reset(seed=0)
-    steps, start = 0, time.perf_counter()
+    envs[0]._world.step = timed("stepSimulation", envs[0]._world.step)
+    for env in envs:
+        env._joint_states = timed("getJointStates", env._joint_states)
+        env._motor = timed("setJointMotorControlArray", env._motor)
+        env._observe = timed("observation + info (eq. 2)", env._observe)
+        env._begin_step = timed("action mapping (eq. 7)", env._begin_step)
+        env._end_step = timed("end of step", env._end_step)
+    for i, env in enumerate(envs):
+        env.reset(seed=i)
+    steps, stepping, start = 0, 0.0, time.perf_counter()
     while time.perf_counter() - start < seconds:
-        _, _, term, trunc, _ = env.step(scripted_actions(env, mode, steps))
+        t = time.perf_counter()
+        step_scripted(envs, mode, steps)
+        stepping += time.perf_counter() - t
         steps += 1
-        if term or trunc or (mode == "jumping" and steps % 80 == 0):
-            env.reset()
     total = time.perf_counter() - start
-    env.close()
-    loop = spent.pop("substep loop (eq. 8), all")
+    for env in envs:
+        env.close()
+    envs[0]._world.close()
+    end = spent.pop("end of step")
+    loop = stepping - spent["action mapping (eq. 7)"] - end  # step_robots' substep loop, resets aside
     inner = spent["stepSimulation"] + spent["getJointStates"] + spent["setJointMotorControlArray"]
-    spent["PD arithmetic in Python"] = loop - inner
-    spent["action mapping, reward, reset, rest"] = total - loop - spent["observation + info (eq. 2)"]
-    return {k: v / steps * 1e6 for k, v in spent.items()}
+    spent["PD law (eq. 8) and substep loop"] = loop - inner
+    spent["reward, fall check, resets, rest"] = total - loop - spent["action mapping (eq. 7)"] \
+        - spent["observation + info (eq. 2)"]  # fmt: skip
+    return {k: v / (steps * len(envs)) * 1e6 for k, v in spent.items()}
 
 
-def _ceiling_process(legs: int, seeds: list[int], seconds: float, barrier, results) -> None:
-    """One of the ceiling's two processes: its envs stepped by the untrained policy, nothing else."""
+def _ceiling_process(legs: int, seeds: list[int], groups: int, one_world: bool, spacing: float, env_kwargs: dict,
+                     seconds: float, barrier, results) -> None:  # fmt: skip
+    """One of the ceiling's two processes: its envs, in `groups` groups as a worker holds them, stepped by the
+    untrained policy, nothing else."""
     torch.set_num_threads(1)
-    envs = [RangerJumpEnv(legs=legs, torque_limit=100.0) for _ in seeds]
-    obs = np.stack([env.reset(seed=s)[0] for env, s in zip(envs, seeds)])
+    parts = [p.tolist() for p in np.array_split(np.arange(len(seeds)), groups)]
+    envs = [make_group(legs, len(p), one_world, env_kwargs, spacing) for p in parts]
+    flat = [env for group in envs for env in group]
+    obs = np.stack([env.reset(seed=s)[0] for env, s in zip(flat, seeds)])
     torch.manual_seed(0)
-    agent = ppo_jump.Agent(obs.shape[1], envs[0].action_space.shape[0], init_log_std=ppo_jump.Args.init_log_std)
+    agent = ppo_jump.Agent(obs.shape[1], flat[0].action_space.shape[0], init_log_std=ppo_jump.Args.init_log_std)
     actor, std = agent.rollout_actor(), agent.actor_logstd.detach().exp().numpy()[0]
     rng = np.random.default_rng(seeds[0])
     barrier.wait()
     steps, start = 0, time.perf_counter()
     while time.perf_counter() - start < seconds:
-        actions = actor(obs)[1] + std * rng.standard_normal((len(envs), std.shape[0]), dtype=np.float32)
-        for i, (env, a) in enumerate(zip(envs, actions)):
-            o, _, term, trunc, _ = env.step(a)
-            obs[i] = env.reset()[0] if term or trunc else o
-        steps += len(envs)
+        actions = actor(obs)[1] + std * rng.standard_normal((len(flat), std.shape[0]), dtype=np.float32)
+        for group, rows in zip(envs, parts):
+            for i, env, (o, _, term, trunc, _) in zip(rows, group, step_group(group, actions[rows])):
+                obs[i] = o
+                if term or trunc:
+                    obs[i] = env.reset()[0]
+        steps += len(flat)
     results.put(steps / (time.perf_counter() - start))
 
 
-def bench_ceiling(legs: int, num_envs: int, seconds: float) -> float:
-    """The ceiling: two independent processes, each stepping half of the envs with the untrained
-    policy (the trainer's first actions), no trainer and no communication. Total steps/s."""
+def bench_ceiling(legs: int, num_envs: int, seconds: float, one_world: bool = False, env_kwargs: dict | None = None,
+                  groups: int = ppo_jump.Args.env_groups, spacing: float = 0.0) -> float:  # fmt: skip
+    """The ceiling: two independent processes, each stepping half of the envs with the untrained policy (the
+    trainer's first actions), no trainer and no communication; each process's envs in groups of
+    num_envs / groups as the trainer's workers hold them, robots of one World each (one_world) or each env in
+    a world of its own (the trainer's default). Total steps/s."""
     ctx = mp.get_context("fork")
     barrier, results = ctx.Barrier(2), ctx.Queue()
     halves = np.array_split(np.arange(num_envs), 2)
-    procs = [ctx.Process(target=_ceiling_process, args=(legs, h.tolist(), seconds, barrier, results)) for h in halves]
+    procs = [ctx.Process(target=_ceiling_process, args=(legs, h.tolist(), groups // 2, one_world, spacing,
+                                                        env_kwargs or {}, seconds, barrier, results))
+             for h in halves]  # fmt: skip
     for p in procs:
         p.start()
-    total = sum(results.get() for _ in procs)
+    total = sum(results.get(timeout=seconds + 120) for _ in procs)
     for p in procs:
         p.join()
     return total
+
+
+def ceilings(legs: int, rounds: int, seconds: float, env_kwargs: dict) -> None:
+    """The two-process ceiling with groups in one world (on one spot, as --one-world runs them, and 2 m apart),
+    and with 5 solver iterations, against single envs, in alternating rounds."""
+    num_envs, groups = ppo_jump.Args.num_envs, ppo_jump.Args.env_groups
+    single, spot, apart, five = [], [], [], []
+    for _ in range(rounds):
+        single.append(bench_ceiling(legs, num_envs, seconds, False, env_kwargs))
+        spot.append(bench_ceiling(legs, num_envs, seconds, True, env_kwargs))
+        apart.append(bench_ceiling(legs, num_envs, seconds, True, env_kwargs, spacing=2.0))
+        five.append(bench_ceiling(legs, num_envs, seconds, False, {**env_kwargs, "solver_iterations": 5}))
+    print(f"{legs} leg(s): single envs (the default) {np.median(single):7,.0f} steps/s; against them:")
+    for name, sps in ((f"groups of {num_envs // groups} in one world, on one spot (--one-world)", spot),
+                      (f"groups of {num_envs // groups} in one world, 2 m apart", apart),
+                      ("single envs, 5 solver iterations", five)):  # fmt: skip
+        ratios = [g / s for g, s in zip(sps, single)]
+        print(f"    {name:52s} {np.median(sps):7,.0f} steps/s, {np.median(ratios):.2f}x "
+              f"(rounds {', '.join(f'{r:.2f}x' for r in ratios)})")  # fmt: skip
 
 
 class NoPhysicsEnv:
@@ -182,6 +256,35 @@ def bench_transport(legs: int, seconds: float = 2.0) -> float:
     return elapsed / count * 1e6 * 2  # two workers answer at once: each group step takes twice the interval
 
 
+def train_sps(rows: list[dict]) -> float:
+    """Steps/s of a run's train.csv over all but its first iteration (the worker start-up)."""
+    walls = [float(r["wall_time"]) for r in rows]
+    return (int(rows[-1]["global_step"]) - int(rows[0]["global_step"])) / (walls[-1] - walls[0])
+
+
+def bench_train_cli(checkout: Path, legs: int, iterations: int) -> float:
+    """End-to-end training steps/s of the trainer in `checkout`, run as a user runs it (a fresh process)."""
+    steps = iterations * ppo_jump.Args.num_envs * ppo_jump.Args.num_steps
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, str(checkout / "ppo_jump.py"), "--legs", str(legs), "--t-a", "100", "--total-timesteps",
+               str(steps), "--save-every", str(10**9), "--eval-seconds", "0.1", "--results-dir", tmp,
+               "--no-tensorboard", "--cpus", "2", "--run-name", "bench"]  # fmt: skip
+        subprocess.run(cmd, cwd=checkout, check=True, stdout=subprocess.DEVNULL)
+        with open(Path(tmp) / "bench" / "train.csv") as f:
+            return train_sps(list(csv.DictReader(f)))
+
+
+def previous(checkout: Path, legs: int, rounds: int, iterations: int) -> None:
+    """This checkout's trainer against another's, the same command in alternating rounds."""
+    here, before = [], []
+    for _ in range(rounds):
+        before.append(bench_train_cli(checkout, legs, iterations))
+        here.append(bench_train_cli(Path(__file__).resolve().parent, legs, iterations))
+    ratios = [h / b for h, b in zip(here, before)]
+    print(f"{legs} leg(s): this trainer {np.median(here):7,.0f} steps/s, the previous {np.median(before):7,.0f}: "
+          f"{np.median(ratios):.2f}x (rounds {', '.join(f'{r:.2f}x' for r in ratios)})")  # fmt: skip
+
+
 def bench_train(legs: int, iterations: int, cpus: int) -> dict:
     """End-to-end training at the defaults; steps/s over all but the first iteration (worker start-up),
     the rollout-only steps/s of train.csv, and the trainer's timers."""
@@ -194,10 +297,8 @@ def bench_train(legs: int, iterations: int, cpus: int) -> dict:
             run_dir = ppo_jump.train(args, timers=timers)
         with open(run_dir / "train.csv") as f:
             rows = list(csv.DictReader(f))
-    walls = [float(r["wall_time"]) for r in rows]
-    steps = int(rows[-1]["global_step"]) - int(rows[0]["global_step"])
     return {
-        "train_sps": steps / (walls[-1] - walls[0]),
+        "train_sps": train_sps(rows),
         "rollout_sps": float(np.median([float(r["rollout_sps"]) for r in rows[1:]])),
         "timers": timers,
         "steps": int(rows[-1]["global_step"]),
@@ -263,6 +364,11 @@ def convergence_row(legs: int, limit: float, jump: str, extra: dict) -> str:
     return " | ".join(cells)
 
 
+def short(commit: str) -> str:
+    """A commit's first 12 characters, and whether the code differs from it."""
+    return commit[:12] + ("-dirty" if commit.endswith("-dirty") else "")
+
+
 def check(args: Args) -> str | None:
     """What is wrong with the flags (None: nothing)."""
     if not (math.isfinite(args.seconds) and args.seconds > 0):
@@ -279,6 +385,10 @@ def check(args: Args) -> str | None:
             RangerJumpEnv(legs=legs, torque_limit=100.0, **kwargs).close()
     except (ValueError, TypeError) as e:
         return f"--env-kwargs must be a JSON object of RangerJumpEnv settings, got {args.env_kwargs!r} ({e})"
+    if args.only == "previous" and args.previous is None:
+        return "--only previous needs --previous PATH, a checkout of the commit to compare with"
+    if args.previous is not None and not (Path(args.previous) / "ppo_jump.py").is_file():
+        return f"--previous must be a checkout of this project (a folder with ppo_jump.py), got {args.previous!r}"
     return None
 
 
@@ -291,16 +401,23 @@ def main() -> None:
     torch.set_num_threads(1)
     env_kwargs = json.loads(args.env_kwargs)
     print(f"machine: {os.cpu_count()} cpus; torch threads 1; pybullet DIRECT; defaults of RangerJumpEnv")
+    changed = f", with {json.dumps(env_kwargs)}" if env_kwargs else ""
     if args.only in ("all", "env"):
-        changed = f", with {json.dumps(env_kwargs)}" if env_kwargs else ""
-        print(f"\n== one env, one process{changed} (target: >= 2,000 steps/s for one leg) ==")
+        group = ppo_jump.Args.num_envs // ppo_jump.Args.env_groups
+        print(f"\n== one process{changed}: one env alone, and a group of {group} robots in one world (--one-world) ==")
         for legs in (1, 2):
             for mode in ("standing", "jumping"):
-                r = bench_env(legs, mode, args.seconds, env_kwargs)
-                print(f"{legs} leg(s), {mode:8s}: {r['sps']:7,.0f} env steps/s  ({r['falls']} falls)")
-                for k, v in r.items():
-                    if k not in ("sps", "falls"):
-                        print(f"    {k:38s} {v:6.1f} us per env step (with timers on)")
+                for robots in (1, group):
+                    r = bench_env(legs, mode, args.seconds, env_kwargs, robots)
+                    what = "one env alone" if robots == 1 else f"a group of {robots}"
+                    print(f"{legs} leg(s), {mode:8s}, {what:13s}: {r['sps']:7,.0f} env steps/s  ({r['falls']} falls)")
+                    for k, v in r.items():
+                        if k not in ("sps", "falls"):
+                            print(f"    {k:38s} {v:6.1f} us per env step (with timers on)")
+    if args.only in ("all", "ceiling"):
+        print(f"\n== the ceiling of two env processes: groups in one world against single envs{changed} ==")
+        for legs in (1, 2):
+            ceilings(legs, args.rounds, args.seconds, env_kwargs)
     if args.only in ("all", "openloop"):
         print("\n== scripted open-loop jump (ranger_env.scripted_jump): apex of h [m] ==")
         for legs in (1, 2):
@@ -319,11 +436,16 @@ def main() -> None:
                 for legs, limit in ((1, 50.0), (1, 100.0), (1, 150.0), (2, 100.0)):
                     print(f"{jump:6s} {legs} leg(s) {limit:3.0f} N·m: " + convergence_row(legs, limit, jump, extra))
     if args.only in ("all", "throughput"):
-        print(f"\n== training throughput against the ceiling (git {git_commit()[:12]}, "
+        print(f"\n== training throughput against the ceiling (git {short(git_commit())}, "
               f"{time.strftime('%Y-%m-%d')}) ==")  # fmt: skip
         print("(targets: training end to end >= 85 % of the ceiling for one leg, >= 80 % for two legs)")
         for legs in (1, 2):
             throughput(legs, args.rounds, args.seconds, args.iterations)
+    if args.previous is not None and args.only in ("all", "previous"):
+        print(f"\n== training end to end, this checkout (git {short(git_commit())}) against {args.previous} "
+              f"(git {short(git_commit(Path(args.previous)))}), {args.iterations} iterations per run ==")  # fmt: skip
+        for legs in (1, 2):
+            previous(Path(args.previous), legs, args.rounds, args.iterations)
 
 
 if __name__ == "__main__":

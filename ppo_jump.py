@@ -113,6 +113,9 @@ class Args:
     itself; default: one per core (0 with one core), at most one per group"""
     update_threads: int = 1
     """torch threads of the PPO update (the rollout uses one); the float sums, and so the numbers, depend on it"""
+    one_world: bool = False
+    """step each env group as robots of one PyBullet world (one stepSimulation per substep for the group); the
+    same numbers bit for bit; off: no faster than one world per env on a 2-core EPYC (benchmark.py --only ceiling)"""
 
     # --- PPO (eq. (1)) hyperparameters
     num_steps: int = 256
@@ -535,7 +538,8 @@ def _train(args: Args, run_dir: Path, config: dict[str, Any], env_config: dict[s
             raise UsageError("--init-action standing needs an env with action_for() (RangerJumpEnv)")
         standing = probe.action_for(probe.config["init_pose_deg"], 0.5)
         probe.close()
-    envs = VecEnv(args.num_envs, args.env_groups, args.num_workers, args.legs, limit, env_config, env_seed, make_env)
+    envs = VecEnv(args.num_envs, args.env_groups, args.num_workers, args.legs, limit, env_config, env_seed, make_env,
+                  args.one_world)
     obs_dim, act_dim = envs.single_observation_space.shape[0], envs.single_action_space.shape[0]
 
     basis = mirror_basis(act_dim) if args.exploration == "mirror" else None

@@ -350,6 +350,52 @@ class EnvConfig:
     # --- rendering
     render_size: tuple[int, int] = (480, 360)
 
+# Bullet's collision filter: a robot's links are dynamic bodies (group 1) that collide with static ones
+# (mask 2: the ground) only; the ground (static, group 2) collides with every dynamic body.
+COLLIDES_AS, COLLIDES_WITH = 1, 2
+
+
+class World:
+    """One PyBullet world: the ground, gravity, the solver, and the robots of a group.
+
+    The trainer steps a group of envs as robots of one world (`step_robots`): one `stepSimulation` per
+    substep for all of them. Each robot collides with the ground only, never with another robot (Bullet's
+    collision filter), so the robots may stand on the same spot: by default they do (spacing 0), and then a
+    robot moves in a group exactly as it does alone, bit for bit (tested). With `spacing` > 0 [m] they stand
+    side by side along y, which is easier to look at, but a two-legged robot's coordinates are then rounded
+    differently (a pelvis at y = 2 m has coarser floats than one at 0) and its trajectory leaves the lone
+    robot's by float rounding: about 5e-6 in the observation over 2 s (tested), growing like any chaotic
+    difference after that. A one-legged robot moves in its plane through joints and is exact either way."""
+
+    def __init__(self, physics_hz: int = 1000, solver_iterations: int = 10, gui: bool = False,
+                 spacing: float = 0.0) -> None:  # fmt: skip
+        self.physics_hz, self.solver_iterations = physics_hz, solver_iterations
+        self.cid = pb.connect(pb.GUI if gui else pb.DIRECT)
+        if self.cid < 0:
+            raise RuntimeError("could not connect to PyBullet (only one GUI window is allowed per process)")
+        c = {"physicsClientId": self.cid}
+        pb.resetSimulation(**c)
+        pb.setGravity(0, 0, -9.81, **c)
+        pb.setPhysicsEngineParameter(
+            fixedTimeStep=1.0 / physics_hz, numSolverIterations=solver_iterations,
+            deterministicOverlappingPairs=1, **c,
+        )  # fmt: skip
+        if gui:
+            pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, **c)
+        self.plane = pb.loadURDF(str(Path(pybullet_data.getDataPath()) / "plane.urdf"), **c)
+        self.step = partial(pb.stepSimulation, **c)
+        self.spacing, self.robots = float(spacing), 0  # how many robots have joined
+
+    def join(self) -> float:
+        """A place for one more robot: its offset along y [m]."""
+        self.robots += 1
+        return (self.robots - 1) * self.spacing
+
+    def close(self) -> None:
+        if self.cid >= 0:
+            pb.disconnect(physicsClientId=self.cid)
+            self.cid = -1
+
 
 class RangerJumpEnv(gym.Env):
     """Ranger Max learns to high-jump in place.
@@ -457,10 +503,17 @@ class RangerJumpEnv(gym.Env):
     last substep), `torque_limit` (T_max, N·m), `reward_height`, `reward_angular`,
     `reward_fall`.
 
+    ## Many robots in one world
+    `RangerJumpEnv(..., world=World(...))` puts the robot into a shared PyBullet `World` instead of one of its
+    own, and `step_robots(envs, actions)` steps the robots of one world together: one `stepSimulation` per
+    substep for all of them. The trainer's env groups do this (about 1.2x more env steps per core; see
+    benchmark.py); `step` is `step_robots([self], [action])`, so the equations exist once. The robots
+    collide with the ground only, and a robot moves in a group bit for bit as it does alone (tested).
+
     ## Arguments
-    `RangerJumpEnv(legs, torque_limit, render_mode, config=EnvConfig(...), **settings)`: every row below but the
-    first three is a field of `EnvConfig` (grouped there: the paper's task, physics fidelity, the world and
-    robustness, jumping in place), and a keyword overrides the config's value.
+    `RangerJumpEnv(legs, torque_limit, render_mode, config=EnvConfig(...), world=None, **settings)`: every row
+    below but the first three is a field of `EnvConfig` (grouped there: the paper's task, physics fidelity, the
+    world and robustness, jumping in place), and a keyword overrides the config's value.
     | argument | default | meaning |
     |---|---|---|
     | legs | 1 | 1 (planar) or 2 (3-D) |
@@ -516,7 +569,8 @@ class RangerJumpEnv(gym.Env):
     | action_delay | 0.0 | a probe of latency [s], at most 1 / control_hz: a new action takes effect this long |
     |              |     | after the step starts (rounded to physics substeps); until then the PD controller |
     |              |     | tracks the last step's action (at an episode's first step, the new one at once) |
-    | randomize_dynamics | 0.0 | training only: each episode scales the ground's friction, every link's mass and |
+    | randomize_dynamics | 0.0 | training only: each episode scales the ground contact's friction (on the robot's |
+    |                    |     | side), every link's mass and |
     |                    |     | inertia (rotor inertia included) and the motors' strength by factors drawn from |
     |                    |     | U(1 - this, 1 + this), one each; 0: no draw (jump tests always run at 0) |
     | normalize_torque_obs | True | a_t of eq. (2) as shares of T_max (the policy then sees the same inputs |
@@ -534,7 +588,7 @@ class RangerJumpEnv(gym.Env):
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
 
     def __init__(self, legs: int = 1, torque_limit: float = 50.0, render_mode: str | None = None,
-                 config: EnvConfig | None = None, **settings: Any) -> None:
+                 config: EnvConfig | None = None, world: World | None = None, **settings: Any) -> None:
         unknown = sorted(set(settings) - set(ENV_SETTINGS))
         if unknown:
             raise ValueError(f"unknown RangerJumpEnv setting(s) {unknown}; allowed: {list(ENV_SETTINGS)}")
@@ -583,7 +637,7 @@ class RangerJumpEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": c.control_hz}
         self.set_torque_limit(torque_limit)
 
-        self._connect(c.physics_hz, c.solver_iterations)
+        self._connect(c.physics_hz, c.solver_iterations, world)
         self._load_robot(c.friction, c.max_joint_velocity, c.rotor_inertia, c.mass_scale)
         self.randomize_dynamics = float(c.randomize_dynamics)
         self._nominal = self._nominal_dynamics(c.friction) if self.randomize_dynamics > 0 else None
@@ -604,33 +658,33 @@ class RangerJumpEnv(gym.Env):
         self.camera_yaw_deg = 0.0
 
     # ------------------------------------------------------------------ setup
-    def _connect(self, physics_hz: int, solver_iterations: int) -> None:
-        mode = pb.GUI if self.render_mode == "human" else pb.DIRECT
-        self._cid = pb.connect(mode)
-        if self._cid < 0:
-            raise RuntimeError("could not connect to PyBullet (only one GUI window is allowed per process)")
+    def _connect(self, physics_hz: int, solver_iterations: int, world: World | None) -> None:
+        if world is None:
+            world = World(physics_hz, solver_iterations, gui=self.render_mode == "human")
+            self._owns_world = True
+        else:
+            if (world.physics_hz, world.solver_iterations) != (physics_hz, solver_iterations):
+                raise ValueError(f"a World of {world.physics_hz} Hz and {world.solver_iterations} solver iterations "
+                                 f"cannot hold a robot of {physics_hz} Hz and {solver_iterations}")
+            if self.render_mode == "human":
+                raise ValueError("render_mode 'human' needs a World of its own (pass no world)")
+            self._owns_world = False
+        self._world, self._cid = world, world.cid
+        self._y0 = world.join()  # where along y this robot stands
         c = {"physicsClientId": self._cid}
         # Bind the hot-path calls to this client once, not at every substep.
-        self._step_sim = partial(pb.stepSimulation, **c)
         self._joint_states = partial(pb.getJointStates, **c)
         self._link_states = partial(pb.getLinkStates, **c)
         self._contacts = partial(pb.getContactPoints, **c)
         self._motor = partial(pb.setJointMotorControlArray, **c)
         self._c = c
-        pb.resetSimulation(**c)
-        pb.setGravity(0, 0, -9.81, **c)
-        pb.setPhysicsEngineParameter(
-            fixedTimeStep=1.0 / physics_hz, numSolverIterations=solver_iterations,
-            deterministicOverlappingPairs=1, **c,
-        )  # fmt: skip
-        if mode == pb.GUI:
-            pb.configureDebugVisualizer(pb.COV_ENABLE_GUI, 0, **c)
 
     def _load_robot(self, friction: float, max_joint_velocity: float, rotor_inertia, mass_scale: float) -> None:
         c = self._c
-        self._plane = pb.loadURDF(str(Path(pybullet_data.getDataPath()) / "plane.urdf"), **c)
+        self._plane = self._world.plane
         urdf = URDF_DIR / f"ranger_max_{self.legs}leg.urdf"
-        self._robot = pb.loadURDF(str(urdf), useFixedBase=self.legs == 1, flags=pb.URDF_USE_INERTIA_FROM_FILE, **c)
+        self._robot = pb.loadURDF(str(urdf), (0.0, self._y0, 0.0), useFixedBase=self.legs == 1,
+                                  flags=pb.URDF_USE_INERTIA_FROM_FILE, **c)  # fmt: skip
         names = {}
         for j in range(pb.getNumJoints(self._robot, **c)):
             info = pb.getJointInfo(self._robot, j, **c)
@@ -663,6 +717,8 @@ class RangerJumpEnv(gym.Env):
             # in a call of its own: combined with the damping arguments above PyBullet drops it
             pb.changeDynamics(self._robot, link, lateralFriction=friction, **c)
         pb.changeDynamics(self._plane, -1, lateralFriction=friction, restitution=0.0, **c)
+        for link in [-1, *range(pb.getNumJoints(self._robot, **c))]:  # the ground only, never another robot
+            pb.setCollisionFilterGroupMask(self._robot, link, COLLIDES_AS, COLLIDES_WITH, **c)
         if mass_scale != 1.0:  # every link heavier or lighter by the same factor, shapes unchanged
             for link in [-1, *range(pb.getNumJoints(self._robot, **c))]:
                 mass, _, inertia = pb.getDynamicsInfo(self._robot, link, **c)[:3]
@@ -687,13 +743,18 @@ class RangerJumpEnv(gym.Env):
             mass, _, inertia = pb.getDynamicsInfo(self._robot, link, **c)[:3]
             if mass > 0:
                 links.append((link, mass, tuple(inertia)))
-        return {"friction": float(friction), "links": links, "motor_strength": self.motor_strength}
+        every = [-1, *range(pb.getNumJoints(self._robot, **c))]
+        return {"friction": float(friction), "links": links, "every_link": every, "motor_strength": self.motor_strength}
 
     def _draw_dynamics(self) -> None:
-        """Scale the nominal dynamics by one factor each from U(1 - r, 1 + r), r = randomize_dynamics."""
+        """Scale the nominal dynamics by one factor each from U(1 - r, 1 + r), r = randomize_dynamics. The
+        ground's friction is scaled on the robot's side: Bullet's friction of a contact is the product of the
+        two bodies' frictions, so this is the same contact as a scaled ground, and it leaves the ground (which
+        the robots of a World share) alone."""
         c, nominal = self._c, self._nominal
         friction, mass, motor = self.np_random.uniform(1.0 - self.randomize_dynamics, 1.0 + self.randomize_dynamics, 3)
-        pb.changeDynamics(self._plane, -1, lateralFriction=nominal["friction"] * friction, **c)
+        for link in nominal["every_link"]:
+            pb.changeDynamics(self._robot, link, lateralFriction=nominal["friction"] * friction, **c)
         for link, m, inertia in nominal["links"]:
             pb.changeDynamics(self._robot, link, mass=m * mass, localInertiaDiagonal=[x * mass for x in inertia], **c)
         self.motor_strength = nominal["motor_strength"] * motor
@@ -712,7 +773,7 @@ class RangerJumpEnv(gym.Env):
             for j, value in zip(self._planar, (0.0, z, 0.0)):
                 pb.resetJointState(self._robot, j, value, 0.0, **c)
         else:
-            pb.resetBasePositionAndOrientation(self._robot, (0, 0, z), (0, 0, 0, 1), **c)
+            pb.resetBasePositionAndOrientation(self._robot, (0.0, self._y0, z), (0, 0, 0, 1), **c)
             pb.resetBaseVelocity(self._robot, (0, 0, 0), (0, 0, 0), **c)
 
     def _set_joints(self, q: np.ndarray) -> None:
@@ -736,7 +797,21 @@ class RangerJumpEnv(gym.Env):
         self._set_joints(self._init_pose)
         self._rest_on_ground()
         self._ref_z0 = self._link_states(self._robot, [self._ref], computeForwardKinematics=1)[0][4][2]
-        self._standing_state = pb.saveState(**self._c)
+        c = self._c
+        every = [*self._planar, *self._joints]
+        self._standing = ([(j, pb.getJointState(self._robot, j, **c)[0]) for j in every],
+                          pb.getBasePositionAndOrientation(self._robot, **c))  # fmt: skip
+
+    def _restore_standing(self) -> None:
+        """Back to the state _place_standing left: this robot's joints and base, at rest (not the world's
+        whole state: the other robots of a World go on)."""
+        c = self._c
+        joints, (pos, orn) = self._standing
+        for j, q in joints:
+            pb.resetJointState(self._robot, j, q, 0.0, **c)
+        if self.legs == 2:
+            pb.resetBasePositionAndOrientation(self._robot, pos, orn, **c)
+            pb.resetBaseVelocity(self._robot, (0, 0, 0), (0, 0, 0), **c)
 
     # ------------------------------------------------------------------ API
     def set_torque_limit(self, torque_limit: float) -> None:
@@ -766,7 +841,7 @@ class RangerJumpEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        pb.restoreState(self._standing_state, **self._c)
+        self._restore_standing()
         if self._nominal is not None:  # training only (no draw at 0): other dynamics each episode
             self._draw_dynamics()
         noise = self.np_random.uniform(-self.reset_noise, self.reset_noise, len(self._joints))
@@ -788,14 +863,22 @@ class RangerJumpEnv(gym.Env):
         return obs, info
 
     def step(self, action):
+        return step_robots([self], [action])[0]
+
+    def _begin_step(self, action) -> tuple[list[float], list[float], tuple | None]:
+        """The start of a step: eq. (7)'s command (target, bound), and the last step's (None at an
+        episode's first step), which a delayed action keeps for a while."""
         target, bound = self._map_action(action)
         self._touched = False
         if self.push_force > 0:
             self._update_push()
-        self._torques = self._pd_substeps(target, bound, self._last_command)
-        self._last_command = (target, bound)
-        self._steps += 1
+        before, self._last_command = self._last_command, (target, bound)
+        return target, bound, before
 
+    def _end_step(self, torques: list[float]):
+        """The end of a step, after its physics substeps: observation, fall, reward (Gymnasium's 5-tuple)."""
+        self._torques = torques
+        self._steps += 1
         obs, info = self._observe()
         if self.watch_substep_contacts:
             info["airborne_all_step"] = info["airborne"] and not self._touched
@@ -840,37 +923,6 @@ class RangerJumpEnv(gym.Env):
         else:
             com = pb.getBasePositionAndOrientation(self._robot, **c)[0]
         pb.applyExternalForce(self._robot, self._pelvis, self._push, com, pb.WORLD_FRAME, **c)
-
-    def _pd_substeps(self, target: list[float], bound: list[float], before=None) -> list[float]:
-        """eq. (8): PD torque clipped to +-T_lim_i * T_max, recomputed every physics substep. With
-        `before` (the last step's target and bound; None at an episode's first step) the first
-        action_delay substeps track that instead."""
-        robot, joints, kp, kd = self._robot, self._joints, self.kp, self.kd
-        n, w0, tmax = len(joints), self.motor_no_load_speed, self.torque_limit * self.motor_strength
-        tau = [0.0] * n
-        watch, touched = self.watch_substep_contacts, False  # read once, not at every substep
-        push = self._push is not None  # set for the whole step by _update_push
-        delayed, now = (self._delay_substeps if before is not None else 0), (target, bound)
-        for sub in range(self.substeps):
-            if delayed:
-                target, bound = before if sub < delayed else now
-            if push:  # external forces last one stepSimulation
-                self._apply_push()
-            states = self._joint_states(robot, joints)
-            for i in range(n):
-                q, qd = states[i][0], states[i][1]
-                t = kp[i] * (target[i] - q) - kd[i] * qd
-                if w0 is not None:  # voltage limit: torque-speed line, driving falls, braking rises
-                    hi, lo = tmax * (1.0 - qd / w0), -tmax * (1.0 + qd / w0)
-                    t = hi if t > hi else (lo if t < lo else t)
-                b = bound[i]
-                tau[i] = b if t > b else (-b if t < -b else t)
-            self._motor(robot, joints, pb.TORQUE_CONTROL, forces=tau)
-            self._step_sim()
-            if watch and not touched:
-                touched = bool(self._contacts(robot, self._plane))
-        self._touched = touched
-        return tau
 
     def action_for(self, joint_deg, share) -> np.ndarray:
         """The action that asks for joint angles `joint_deg` [deg] at torque shares `share` in [0, 1].
@@ -1045,9 +1097,67 @@ class RangerJumpEnv(gym.Env):
         return np.asarray(img, dtype=np.uint8).reshape(h, w, 4)[:, :, :3]
 
     def close(self) -> None:
-        if getattr(self, "_cid", -1) >= 0:
-            pb.disconnect(**self._c)
-            self._cid = -1
+        if getattr(self, "_cid", -1) >= 0 and self._owns_world:
+            self._world.close()
+        self._cid = -1
+
+
+def step_robots(envs: list[RangerJumpEnv], actions) -> list[tuple]:
+    """One control step of robots that share a World (or of one env in its own): eq. (7) maps each action,
+    then every physics substep applies eq. (8), the PD torque within the motor's limits, recomputed from the
+    joint states, to every robot, and steps the world once. Returns each env's (obs, reward, terminated,
+    truncated, info). `RangerJumpEnv.step` is this with one env: one implementation of the equations.
+
+    eq. (8) per joint: `T_PD = kp (q_target - q) - kd q_dot`, clipped to the torque-speed line
+    `[-T_max (1 + q_dot / w0), T_max (1 - q_dot / w0)]` (motor_no_load_speed w0) and then to
+    `+-T_lim_i`; T_max = torque_limit x motor_strength. With action_delay the first substeps of a step
+    track the last step's command.
+
+    The law runs in plain Python, robot by robot: with 3 to 32 joints per substep that is faster than numpy,
+    whose fixed cost per operation (about 0.5 us, some 18 of them a substep) exceeds the arithmetic: a numpy
+    version of this loop cost 79-208 us per env step (a group of 4 robots, one alone), this one 44-74 us,
+    timers on (benchmark.py --only env shows where a step's time goes)."""
+    world = envs[0]._world
+    if any(env._world is not world for env in envs):
+        raise ValueError("step_robots: the envs must share one World")
+    commands = [env._begin_step(a) for env, a in zip(envs, actions)]
+    # per robot, per joint: (kp, kd, T_max, w0, target, bound) of eq. (8)
+    rows = [list(zip(env.kp, env.kd, [env.torque_limit * env.motor_strength] * len(env._joints),
+                     [env.motor_no_load_speed] * len(env._joints), target, bound))
+            for env, (target, bound, _) in zip(envs, commands)]  # fmt: skip
+    # a delayed action: the first substeps track the last step's command (at an episode's first step, the new)
+    delays = [env._delay_substeps if before is not None else 0 for env, (_, _, before) in zip(envs, commands)]
+    late = max(delays)
+    if late:
+        rows_now = rows
+        rows_before = [[(*row[:4], t, b) for row, t, b in zip(now, *before)] if before is not None else now
+                       for now, (_, _, before) in zip(rows, commands)]  # fmt: skip
+    pushed = [env for env in envs if env._push is not None]  # set for the whole step by _update_push
+    watched = [env for env in envs if env.watch_substep_contacts]
+    robots = [(env._joint_states, env._motor, env._robot, env._joints) for env in envs]
+    torque_control = pb.TORQUE_CONTROL
+    taus: list[list[float]] = []
+    for sub in range(envs[0].substeps):
+        if late and sub <= late:
+            rows = [b if sub < d else a for a, b, d in zip(rows_now, rows_before, delays)]
+        for env in pushed:  # external forces last one stepSimulation
+            env._apply_push()
+        taus = []
+        for (read, motor, robot, joints), law in zip(robots, rows):
+            tau = []
+            for s, (kp, kd, tmax, w0, target, bound) in zip(read(robot, joints), law):
+                q, qd = s[0], s[1]
+                t = kp * (target - q) - kd * qd
+                if w0 is not None:  # voltage limit: torque-speed line, driving falls, braking rises
+                    hi, lo = tmax * (1.0 - qd / w0), -tmax * (1.0 + qd / w0)
+                    t = hi if t > hi else (lo if t < lo else t)
+                tau.append(bound if t > bound else (-bound if t < -bound else t))
+            motor(robot, joints, torque_control, forces=tau)
+            taus.append(tau)
+        world.step()
+        for env in watched:
+            env._touched = env._touched or bool(env._contacts(env._robot, env._plane))
+    return [env._end_step(tau) for env, tau in zip(envs, taus)]
 
 
 def scripted_jump(env: RangerJumpEnv, t: float) -> np.ndarray:

@@ -173,11 +173,13 @@ class CsvLog:
         self.file.close()
 
 
-def git_commit() -> str:
+def git_commit(checkout: Path | None = None) -> str:
+    """The commit of this code (or of another checkout), "-dirty" if the code differs from it."""
+    where = checkout or Path(__file__).parent
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=Path(__file__).parent)
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=where)
         status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                                text=True, cwd=Path(__file__).parent).stdout.splitlines()  # fmt: skip
+                                text=True, cwd=where).stdout.splitlines()  # fmt: skip
         # "-dirty": the code differs from the commit (edits of results/ and of Markdown files do not count)
         dirty = [line for line in status if not (line[3:].startswith("results/") or line.endswith(".md"))]
         return out.stdout.strip() + ("-dirty" if dirty else "") if out.returncode == 0 else "unknown"

@@ -250,8 +250,8 @@ JSON_FLAGS = {"env_kwargs": parse_env_kwargs, "switch_env_kwargs": parse_switch_
 
 # Flags that say where and how fast a run goes, not what it learns: a resumed run takes these from
 # the command line and every other setting from its config.json. (--env-groups and --update-threads
-# change the float rounding, and so the numbers, but not the algorithm; --cpus and --num-workers change
-# nothing but the speed.)
+# change the float rounding, and so the numbers, but not the algorithm; --cpus, --num-workers and --one-world
+# change nothing but the speed.)
 RUN_ONLY_FLAGS = (
     "results_dir",
     "run_name",
@@ -260,6 +260,7 @@ RUN_ONLY_FLAGS = (
     "env_groups",
     "num_workers",
     "update_threads",
+    "one_world",
     "tensorboard",
     "batch_size",
     "minibatch_size",

@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ranger_env import REWARD_TERMS, RangerJumpEnv
+from ranger_env import REWARD_TERMS, EnvConfig, RangerJumpEnv, World, step_robots
 
 
 class EpisodeStats:
@@ -83,12 +83,21 @@ class StepBuffers:
 
 
 class EnvGroup:
-    """Some envs stepped one after another, with auto-reset, reading actions from and writing results
-    to rows `rows` of the step buffers; runs in a worker process or in the trainer."""
+    """Some envs stepped together, with auto-reset, reading actions from and writing results to rows `rows`
+    of the step buffers; runs in a worker process or in the trainer. With `one_world` (--one-world) the
+    RangerJumpEnvs are robots of one PyBullet world, stepped by `ranger_env.step_robots` with one
+    stepSimulation per substep for all, bit for bit as alone; otherwise (the default, as fast on our machines)
+    and for other envs (the tests' stand-ins) each env has its own world and they step one after another."""
 
     def __init__(self, make_env, legs: int, torque_limit: float, env_kwargs: dict[str, Any], seeds: list[int],
-                 buffers: StepBuffers, rows: slice) -> None:  # fmt: skip
-        self.envs = [make_env(legs=legs, torque_limit=torque_limit, **env_kwargs) for _ in seeds]
+                 buffers: StepBuffers, rows: slice, one_world: bool = False) -> None:  # fmt: skip
+        self.world = None
+        if one_world and isinstance(make_env, type) and issubclass(make_env, RangerJumpEnv):
+            self.world = World(env_kwargs.get("physics_hz", EnvConfig.physics_hz),
+                               env_kwargs.get("solver_iterations", EnvConfig.solver_iterations))  # fmt: skip
+            self.envs = [make_env(legs=legs, torque_limit=torque_limit, world=self.world, **env_kwargs) for _ in seeds]
+        else:
+            self.envs = [make_env(legs=legs, torque_limit=torque_limit, **env_kwargs) for _ in seeds]
         self.seeds, self.buf, self.rows = seeds, buffers, rows
         self.stats = [EpisodeStats() for _ in seeds]
 
@@ -101,8 +110,12 @@ class EnvGroup:
     def step(self) -> list[dict[str, float]]:
         """Step every env with its row of buffers.actions; returns the summaries of episodes that ended."""
         b, episodes = self.buf, []
-        for i, env in enumerate(self.envs, start=self.rows.start):
-            o, r, te, tr, info = env.step(b.actions[i])
+        actions = b.actions[self.rows]
+        if self.world is not None:
+            results = step_robots(self.envs, actions)
+        else:
+            results = [env.step(a) for env, a in zip(self.envs, actions)]
+        for i, env, (o, r, te, tr, info) in zip(range(self.rows.start, self.rows.stop), self.envs, results):
             b.reward[i], b.terminated[i], b.truncated[i], b.jump_height[i] = r, te, tr, info["jump_height"]
             stats = self.stats[i - self.rows.start]
             stats.add(r, info)
@@ -128,6 +141,8 @@ class EnvGroup:
     def close(self) -> None:
         for env in self.envs:
             env.close()
+        if self.world is not None:
+            self.world.close()
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGUSR2)
@@ -135,12 +150,13 @@ STEP = b"s"  # "step group g" is STEP + bytes([g]); the answer: bytes([g]) + the
 
 
 def _worker(conn, make_env, legs: int, torque_limit: float, env_kwargs: dict[str, Any],
-            groups: dict[int, tuple[list[int], slice]], buffers: StepBuffers, parent: int) -> None:  # fmt: skip
+            groups: dict[int, tuple[list[int], slice]], buffers: StepBuffers, parent: int,
+            one_world: bool = False) -> None:  # fmt: skip
     # Ctrl-C, and SIGTERM or SIGUSR2 sent to the whole process group (timeout, Slurm, kill -TERM -PGID),
     # are the trainer's to handle: it finishes the iteration with our help, checkpoints, and then closes us.
     for sig in STOP_SIGNALS:
         signal.signal(sig, signal.SIG_IGN)
-    mine = {g: EnvGroup(make_env, legs, torque_limit, env_kwargs, seeds, buffers, rows)
+    mine = {g: EnvGroup(make_env, legs, torque_limit, env_kwargs, seeds, buffers, rows, one_world)
             for g, (seeds, rows) in groups.items()}  # fmt: skip
     busy = 0.0  # seconds spent stepping envs
     try:
@@ -188,7 +204,7 @@ class VecEnv:
     """
 
     def __init__(self, num_envs: int, num_groups: int, num_workers: int, legs: int, torque_limit: float, env_kwargs,
-                 seed: int, make_env=RangerJumpEnv) -> None:  # fmt: skip
+                 seed: int, make_env=RangerJumpEnv, one_world: bool = False) -> None:  # fmt: skip
         probe = make_env(legs=legs, torque_limit=torque_limit, **env_kwargs)
         self.single_observation_space, self.single_action_space = probe.observation_space, probe.action_space
         probe.close()
@@ -207,13 +223,13 @@ class VecEnv:
         self.conns, self.procs, self.owner = [], [], {}
         self.in_flight: dict[Any, int] = {}  # steps sent to a worker and not yet answered
         if num_workers == 0:
-            self.local = {g: EnvGroup(make_env, legs, torque_limit, env_kwargs, seeds[g], self.buf, self.rows[g])
-                          for g in range(num_groups)}  # fmt: skip
+            self.local = {g: EnvGroup(make_env, legs, torque_limit, env_kwargs, seeds[g], self.buf, self.rows[g],
+                                      one_world) for g in range(num_groups)}  # fmt: skip
         for w in range(num_workers):  # worker w steps groups w, w + num_workers, ...
             groups = {g: (seeds[g], self.rows[g]) for g in range(w, num_groups, num_workers)}
             parent, child = ctx.Pipe()
             proc = ctx.Process(target=_worker, args=(child, make_env, legs, torque_limit, env_kwargs, groups, self.buf,
-                                                     os.getpid()), daemon=True)  # fmt: skip
+                                                     os.getpid(), one_world), daemon=True)  # fmt: skip
             proc.start()
             child.close()
             self.conns.append(parent)

@@ -26,9 +26,11 @@ from ranger_env import (  # noqa: E402
     STANDING_POSE_DEG,
     EnvConfig,
     RangerJumpEnv,
+    World,
     mirror_maps,
     obs_layout,
     scripted_jump,
+    step_robots,
 )
 
 TABLE1_MASS = {"pelvis": 2.0, "hip": 1.0, "thigh": 6.4, "shank": 1.3, "foot": 0.3}
@@ -630,18 +632,20 @@ def test_randomize_dynamics_draws_new_dynamics_each_episode_and_nothing_at_0():
     drawn = []
     for seed in range(4):
         env.reset(seed=seed)
-        friction = pb.getDynamicsInfo(env._plane, -1, **c)[1]
+        friction = pb.getDynamicsInfo(env._robot, thigh, **c)[1]  # the contact's friction: robot x ground (1.0)
+        assert pb.getDynamicsInfo(env._plane, -1, **c)[1] == 1.0  # the ground, which robots may share, stays
         mass = pb.getDynamicsInfo(env._robot, thigh, **c)[0] / TABLE1_MASS["thigh"]
         drawn.append((friction, mass, env.motor_strength))
     for factors in zip(*drawn):
         assert all(0.8 <= f <= 1.2 for f in factors) and len(set(factors)) == 4  # in range, new each episode
     env.reset(seed=0)
-    assert (pb.getDynamicsInfo(env._plane, -1, **c)[1], env.motor_strength) == (drawn[0][0], drawn[0][2])
+    assert (pb.getDynamicsInfo(env._robot, thigh, **c)[1], env.motor_strength) == (drawn[0][0], drawn[0][2])
     env.close()
     # at 0 (the default) nothing is drawn: the episode is the one without the argument
     plain, zero = RangerJumpEnv(legs=2), RangerJumpEnv(legs=2, randomize_dynamics=0.0)
     np.testing.assert_array_equal(plain.reset(seed=3)[0], zero.reset(seed=3)[0])
-    assert zero.motor_strength == 1.0 and pb.getDynamicsInfo(zero._plane, -1, physicsClientId=zero._cid)[1] == 1.0
+    assert zero.motor_strength == 1.0
+    assert pb.getDynamicsInfo(zero._robot, thigh, physicsClientId=zero._cid)[1] == 1.0
     plain.close()
     zero.close()
 
@@ -756,3 +760,67 @@ def test_action_delay_keeps_the_last_action_for_a_while():
     assert not np.allclose(half, run(0.0, [first, first])) and not np.allclose(half, run(0.0, [first, second]))
     # the first step of an episode has no earlier action: the new one acts at once
     np.testing.assert_array_equal(run(0.02, [second]), run(0.0, [second]))
+
+
+# ---------------------------------------------------------------- many robots in one world (the trainer's groups)
+
+
+def group_against_alone(legs: int, spacing: float, steps: int = 100, robots: int = 4, **settings):
+    """The same actions to `robots` robots of one World and to as many envs alone, for `steps` control steps
+    (100: 2 s), resetting each pair when its episode ends: the largest difference of observation and reward,
+    the number of resets, and whether any two robots of the world touched."""
+    world = World(spacing=spacing)
+    group = [RangerJumpEnv(legs=legs, torque_limit=100.0, world=world, **settings) for _ in range(robots)]
+    alone = [RangerJumpEnv(legs=legs, torque_limit=100.0, **settings) for _ in range(robots)]
+    worst, resets, touched = 0.0, 0, False
+    for i, (g, a) in enumerate(zip(group, alone)):
+        worst = max(worst, float(np.abs(g.reset(seed=i)[0] - a.reset(seed=i)[0]).max()))
+    rng = np.random.default_rng(0)
+    for k in range(steps):  # scripted jumps, a quarter period apart, with noise: hops, landings and falls
+        actions = [np.clip(scripted_jump(a, ((k + 20 * i) % 80) * a.control_dt)
+                           + 0.3 * rng.standard_normal(a.action_space.shape), -1, 1) for i, a in enumerate(alone)]
+        for g, a, (og, rg, tg, ug, _), act in zip(group, alone, step_robots(group, actions), actions):
+            oa, ra, ta, ua, _ = a.step(act)
+            worst = max(worst, float(np.abs(og - oa).max()), abs(rg - ra))
+            assert (tg, ug) == (ta, ua)
+            if ta or ua:
+                resets += 1
+                worst = max(worst, float(np.abs(g.reset()[0] - a.reset()[0]).max()))
+        touched = touched or any(pb.getContactPoints(x._robot, y._robot, physicsClientId=world.cid)
+                                 for x in group for y in group if x is not y)  # fmt: skip
+    for env in group + alone:
+        env.close()
+    world.close()
+    return worst, resets, touched
+
+
+@pytest.mark.parametrize("legs", [1, 2])
+def test_a_robot_moves_in_a_group_exactly_as_it_does_alone(legs):
+    # on one spot (the trainer's groups), with every per-robot draw and delay: bit for bit, resets included
+    worst, resets, touched = group_against_alone(legs, 0.0, randomize_dynamics=0.2, action_delay=0.01,
+                                                 reset_noise=0.05)  # fmt: skip
+    assert worst == 0.0 and resets > 0 and not touched
+
+
+def test_robots_side_by_side_differ_from_alone_by_float_rounding_only():
+    # spaced 2 m apart: the one-legged robot (planar joints) is still exact; the two-legged pelvis' coordinates
+    # round differently at y = 2, 4, 6 m, which stays far below 1e-4 over 2 s
+    assert group_against_alone(1, 2.0)[0] == 0.0
+    worst, resets, touched = group_against_alone(2, 2.0)
+    assert 0.0 < worst < 1e-4 and not touched
+
+
+def test_a_world_refuses_what_it_cannot_hold(monkeypatch):
+    monkeypatch.setenv("DISPLAY", ":0")  # past the display check: no window opens, the world is refused first
+    world = World(physics_hz=1000, solver_iterations=10)
+    with pytest.raises(ValueError, match="World of 1000 Hz"):
+        RangerJumpEnv(legs=1, world=world, physics_hz=2000)
+    with pytest.raises(ValueError, match="World of its own"):
+        RangerJumpEnv(legs=1, world=world, render_mode="human")
+    a, b = RangerJumpEnv(legs=1, world=world), RangerJumpEnv(legs=1)
+    with pytest.raises(ValueError, match="share one World"):
+        step_robots([a, b], [a.action_space.sample()] * 2)
+    a.close()
+    assert world.cid >= 0  # a robot leaves the world it joined open for the others
+    b.close()
+    world.close()

@@ -119,9 +119,9 @@ class RecordingEnv(RangerJumpEnv):
         self.seen = []
         type(self).log.append(self.seen)
 
-    def step(self, action):
+    def _begin_step(self, action):  # every step, alone or stepped with its group's robots
         self.seen.append(getattr(self, self.watch))
-        return super().step(action)
+        return super()._begin_step(action)
 
 
 class LimitRecordingEnv(RecordingEnv):
@@ -443,6 +443,20 @@ def test_same_seed_same_train_csv_whoever_steps_the_envs(tmp_path):
     assert content(other) != content(dirs[0])
     groups = ppo_jump.train(tiny_args(tmp_path / "g", env_groups=2, **kw))  # another grouping: other numbers
     assert content(groups) != content(dirs[0])
+
+
+@pytest.mark.parametrize("legs", [1, 2])
+def test_one_world_per_group_gives_the_same_train_csv(tmp_path, legs):
+    def content(run_dir):
+        return [
+            {k: v for k, v in r.items() if k not in runfolder.WALL_CLOCK_COLUMNS} for r in rows(run_dir / "train.csv")
+        ]
+
+    kw = dict(legs=legs, t_e=100.0, curriculum_steps=1024, total_timesteps=2048, save_every=1024, num_workers=2)
+    alone = ppo_jump.train(tiny_args(tmp_path / "alone", **kw))
+    one_world = ppo_jump.train(tiny_args(tmp_path / "one", one_world=True, **kw))
+    assert content(one_world) == content(alone)
+    assert rows(one_world / "eval.csv") == rows(alone / "eval.csv")
 
 
 # ---------------------------------------------------------------- interruption

@@ -134,9 +134,9 @@ def test_resumed_env_seeds_do_not_repeat_other_runs(monkeypatch, tmp_path):
     seen = {}
 
     class Recorder(vecenv.VecEnv):
-        def __init__(self, num_envs, num_groups, num_workers, legs, limit, env_config, seed, make_env):
+        def __init__(self, num_envs, num_groups, num_workers, legs, limit, env_config, seed, *rest):
             seen.setdefault(tmp_path.name, []).append(seed)
-            super().__init__(num_envs, num_groups, num_workers, legs, limit, env_config, seed, make_env)
+            super().__init__(num_envs, num_groups, num_workers, legs, limit, env_config, seed, *rest)
 
     monkeypatch.setattr(ppo_jump, "VecEnv", Recorder)  # where the trainer looks it up
     ppo_jump.train(tiny_args(tmp_path, seed=1, total_timesteps=512, save_every=512))
@@ -230,4 +230,7 @@ def test_benchmark_refuses_flags_that_measure_nothing():
         assert "--env-kwargs must be a JSON object of RangerJumpEnv settings" in benchmark.check(
             benchmark.Args(env_kwargs=bad))
     assert benchmark.check(benchmark.Args(env_kwargs='{"solver_iterations": 5}')) is None
+    assert "--only previous needs --previous" in benchmark.check(benchmark.Args(only="previous"))
+    assert "--previous must be a checkout" in benchmark.check(benchmark.Args(previous="/nonexistent"))
+    assert benchmark.check(benchmark.Args(only="previous", previous=str(ROOT))) is None
     assert benchmark.bench_env(1, "standing", 0.05, {"solver_iterations": 5})["sps"] > 0
