@@ -5,8 +5,8 @@
     python plot_results.py table results/              # a Markdown table of the runs, for README
 
 Input: `FOLDER` is one run folder, or a folder whose children (or grandchildren) are run folders.
-Folders named archive, exploration, probes or bounds below `FOLDER` are skipped (superseded runs,
-searches for defaults, diagnostics, open-loop bounds: not the reference runs), so that
+Folders named archive, exploration, probes, bounds or baselines below `FOLDER` are skipped (superseded runs,
+searches for defaults, diagnostics, open-loop bounds, candidate baselines: not the reference runs), so that
 `python plot_results.py results/` draws the seed grid in results/grid alone; `--include-archived`
 reads them too, and a `FOLDER` that is itself one of them (`results/exploration`) is read whole.
 A run folder holds `config.json` (at least "legs" and "t_a"; also "t_e", "curriculum_steps",
@@ -65,8 +65,9 @@ from settings import PPO_SETTINGS, REMOVED_ENV_OPTIONS, UsageError, resolve_run_
 CONFIG_FILE, TRAIN_FILE, EVAL_FILE = "config.json", "train.csv", "eval.csv"
 FIGURE_FORMATS = ("png", "pdf")
 # Folders below FOLDER that do not hold the reference runs (results/grid): skipped unless --include-archived,
-# or unless FOLDER itself is one of them. bounds/ is still read for the open-loop bounds, just not as runs.
-NOT_REFERENCE_RUNS = ("archive", "exploration", "probes", "bounds")
+# or unless FOLDER itself is one of them. bounds/ is still read for the open-loop bounds, just not as runs;
+# baselines/ holds the fair-settings candidate's runs, under other settings than the grid's.
+NOT_REFERENCE_RUNS = ("archive", "exploration", "probes", "bounds", "baselines")
 # Pixel sizes of the saved PNGs (width, height) and their dpi; the PDFs have the same inch size.
 FIG6_PIXELS, FIG6_DPI = (960, 660), 150
 TRAIN_PIXELS, TRAIN_DPI = (1500, 840), 100
@@ -793,7 +794,7 @@ class PlotArgs:
     exclude: tuple[str, ...] = ()
     """more folders below FOLDER to leave out, by name or glob pattern (e.g. --exclude 'extra*')"""
     include_archived: bool = False
-    """also read the runs in folders named archive, exploration, probes or bounds below FOLDER, which are
+    """also read the runs in folders named archive, exploration, probes, bounds or baselines below FOLDER, which are
     skipped by default (superseded runs and searches, not the reference runs in results/grid); a FOLDER
     that is itself one of them is read whole anyway"""
 
@@ -989,14 +990,14 @@ def run_table(runs: Sequence[Run], root: Path) -> str:
 class TableArgs:
     """Print a Markdown table of the runs in FOLDER: command, seed, steps, wall time, jump tests.
 
-    Folders named archive, exploration, probes or bounds below FOLDER are skipped (see --include-archived)."""
+    Folders named archive, exploration, probes, bounds or baselines below FOLDER are skipped (see --include-archived)."""
 
     folder: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="FOLDER")]
     """results folder to scan (one run, or run folders up to two levels below it)"""
     exclude: tuple[str, ...] = ()
     """more folders below FOLDER to leave out, by name or glob pattern (e.g. --exclude 'extra*')"""
     include_archived: bool = False
-    """also read the runs in folders named archive, exploration, probes or bounds below FOLDER, which are
+    """also read the runs in folders named archive, exploration, probes, bounds or baselines below FOLDER, which are
     skipped by default (superseded runs and searches, not the reference runs in results/grid); a FOLDER
     that is itself one of them is read whole anyway"""
 
