@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import dataclasses
 import json
 import math
 import multiprocessing as mp
@@ -36,7 +35,7 @@ import tyro
 
 import ppo_jump
 from jumptest import open_loop_jump
-from ranger_env import SCRIPTED_JUMPS, STANDING_POSE_DEG, EnvConfig, RangerJumpEnv, World, scripted_jump, step_robots
+from ranger_env import SCRIPTED_JUMPS, STANDING_POSE_DEG, RangerJumpEnv, World, scripted_jump, step_robots
 from runfolder import git_commit
 
 
@@ -84,9 +83,7 @@ def make_group(legs: int, robots: int, one_world: bool, env_kwargs: dict, spacin
     of its own."""
     if not one_world:
         return [RangerJumpEnv(legs=legs, torque_limit=100.0, **env_kwargs) for _ in range(robots)]
-    solve = {k: v for k, v in env_kwargs.items() if k in ("physics_hz", "solver_iterations")}
-    c = dataclasses.replace(EnvConfig(), **solve)
-    world = World(c.physics_hz, c.solver_iterations, spacing=spacing)
+    world = World.for_settings(env_kwargs, spacing)
     return [RangerJumpEnv(legs=legs, torque_limit=100.0, world=world, **env_kwargs) for _ in range(robots)]
 
 

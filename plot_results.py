@@ -990,7 +990,8 @@ def run_table(runs: Sequence[Run], root: Path) -> str:
 class TableArgs:
     """Print a Markdown table of the runs in FOLDER: command, seed, steps, wall time, jump tests.
 
-    Folders named archive, exploration, probes, bounds or baselines below FOLDER are skipped (see --include-archived)."""
+    Folders named archive, exploration, probes, bounds or baselines below FOLDER are skipped (see
+    --include-archived)."""
 
     folder: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="FOLDER")]
     """results folder to scan (one run, or run folders up to two levels below it)"""

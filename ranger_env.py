@@ -386,6 +386,13 @@ class World:
         self.step = partial(pb.stepSimulation, **c)
         self.spacing, self.robots = float(spacing), 0  # how many robots have joined
 
+    @classmethod
+    def for_settings(cls, settings: dict[str, Any], spacing: float = 0.0) -> World:
+        """The world for robots of these RangerJumpEnv settings (their physics rate and solver iterations)."""
+        c = dataclasses.replace(EnvConfig(), **{k: v for k, v in settings.items()
+                                                if k in ("physics_hz", "solver_iterations")})  # fmt: skip
+        return cls(c.physics_hz, c.solver_iterations, spacing=spacing)
+
     def join(self) -> float:
         """A place for one more robot: its offset along y [m]."""
         self.robots += 1

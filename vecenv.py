@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ranger_env import REWARD_TERMS, EnvConfig, RangerJumpEnv, World, step_robots
+from ranger_env import REWARD_TERMS, RangerJumpEnv, World, step_robots
 
 
 class EpisodeStats:
@@ -93,8 +93,7 @@ class EnvGroup:
                  buffers: StepBuffers, rows: slice, one_world: bool = False) -> None:  # fmt: skip
         self.world = None
         if one_world and isinstance(make_env, type) and issubclass(make_env, RangerJumpEnv):
-            self.world = World(env_kwargs.get("physics_hz", EnvConfig.physics_hz),
-                               env_kwargs.get("solver_iterations", EnvConfig.solver_iterations))  # fmt: skip
+            self.world = World.for_settings(env_kwargs)
             self.envs = [make_env(legs=legs, torque_limit=torque_limit, world=self.world, **env_kwargs) for _ in seeds]
         else:
             self.envs = [make_env(legs=legs, torque_limit=torque_limit, **env_kwargs) for _ in seeds]
