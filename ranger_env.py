@@ -358,14 +358,14 @@ COLLIDES_AS, COLLIDES_WITH = 1, 2
 class World:
     """One PyBullet world: the ground, gravity, the solver, and the robots of a group.
 
-    The trainer steps a group of envs as robots of one world (`step_robots`): one `stepSimulation` per
-    substep for all of them. Each robot collides with the ground only, never with another robot (Bullet's
-    collision filter), so the robots may stand on the same spot: by default they do (spacing 0), and then a
-    robot moves in a group exactly as it does alone, bit for bit (tested). With `spacing` > 0 [m] they stand
-    side by side along y, which is easier to look at, but a two-legged robot's coordinates are then rounded
-    differently (a pelvis at y = 2 m has coarser floats than one at 0) and its trajectory leaves the lone
-    robot's by float rounding: about 5e-6 in the observation over 2 s (tested), growing like any chaotic
-    difference after that. A one-legged robot moves in its plane through joints and is exact either way."""
+    With --one-world the trainer steps a group of envs as robots of one world (`step_robots`): one `stepSimulation`
+    per substep for all of them. Each robot collides with the ground only, never with another robot (Bullet's
+    collision filter), so the robots may stand on the same spot: by default they do (spacing 0), and then a robot
+    moves in a group exactly as it does alone, bit for bit (tested). With `spacing` > 0 [m] they stand side by side
+    along y, which is easier to look at, but a two-legged robot's coordinates are then rounded differently (a pelvis
+    at y = 2 m has coarser floats than one at 0) and its trajectory leaves the lone robot's by float rounding: about
+    5e-6 in the observation over 2 s (tested), growing like any chaotic difference after that. A one-legged robot
+    moves in its plane through joints and is exact either way."""
 
     def __init__(self, physics_hz: int = 1000, solver_iterations: int = 10, gui: bool = False,
                  spacing: float = 0.0) -> None:  # fmt: skip
@@ -513,8 +513,9 @@ class RangerJumpEnv(gym.Env):
     ## Many robots in one world
     `RangerJumpEnv(..., world=World(...))` puts the robot into a shared PyBullet `World` instead of one of its
     own, and `step_robots(envs, actions)` steps the robots of one world together: one `stepSimulation` per
-    substep for all of them. The trainer's env groups do this (about 1.2x more env steps per core; see
-    benchmark.py); `step` is `step_robots([self], [action])`, so the equations exist once. The robots
+    substep for all of them. The trainer's env groups do this with --one-world (measured no faster than one
+    world per env, so off by default: benchmark.py --only ceiling); `step` is `step_robots([self], [action])`,
+    so the equations exist once. The robots
     collide with the ground only, and a robot moves in a group bit for bit as it does alone (tested).
 
     ## Arguments
