@@ -127,8 +127,8 @@ class Args:
     anneal_lr_to: float | None = None
     """the fraction of --learning-rate the anneal ends at (0: at 0; 1: no anneal); default: the robot's own
     (settings.ANNEAL_LR_TO)"""
-    gamma: float = 0.995
-    """discount factor"""
+    gamma: float | None = None
+    """discount factor; default: the robot's own (settings.GAMMA: 0.999 for one leg, 0.995 for two)"""
     gae_lambda: float = 0.95
     """lambda of generalised advantage estimation"""
     num_minibatches: int = 4

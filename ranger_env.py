@@ -215,15 +215,19 @@ def check_env_args(args: dict[str, Any]) -> None:
         raise ValueError("render_mode='human' needs a display and DISPLAY is not set; use 'rgb_array' instead")
 
 
-# Where the two robots need different settings, the argument's default is None and this gives the value.
+# The robots' reward constants that the paper does not give, per robot: the argument's default is None and
+# this gives the value. Both robots are tuned to the same values, each on its own failure:
 # h_stimulus: paid from 0.05 m, the 3-D robot (which, unlike the planar one, can fall sideways) learned
-# to crouch at h near h_penalty, where nothing is paid and it falls least, and never jumped in 4.8M steps.
-# Paid from -0.10 m, the cubic reward grows from that crouch to upright standing and on to the first
-# hops, and it learns to jump.
+# to crouch at h near h_penalty, where nothing is paid and it falls least, and never jumped in 4.8M steps;
+# the planar one at 50 N·m earned about 0.1 per step for its first random hops against a fall penalty of 100,
+# learned to stand still, and never hopped. Paid from -0.10 m, the cubic reward grows from that crouch to
+# upright standing and on to the first hops, and both learn to jump.
 # p_fall: at 100 the 3-D robot's every training episode ended in a fall after one to five jumps, in 10M
 # steps; at 300 (with mirror-image exploration noise, ppo_jump.py) falls became rarer million steps by
-# million steps and its jump tests at 50 N·m began to land.
-ROBOT_DEFAULTS = {1: {"h_stimulus": 0.05, "p_fall": 100.0}, 2: {"h_stimulus": -0.10, "p_fall": 300.0}}
+# million steps and its jump tests at 50 N·m began to land. At 100 the planar robot at 150 N·m jumped once
+# (about 2,000 of height reward) and fell, in every test; at 300 (with a longer horizon, settings.GAMMA) it
+# hops on and lands.
+ROBOT_DEFAULTS = {1: {"h_stimulus": -0.10, "p_fall": 300.0}, 2: {"h_stimulus": -0.10, "p_fall": 300.0}}
 
 # The reward constants, which may change between two steps (set_reward_args): a reward that tightens at
 # a curriculum switch (ppo_jump.py --switch-env-kwargs).
@@ -533,8 +537,8 @@ class RangerJumpEnv(gym.Env):
     | control_hz | 50 | policy rate [Hz]; must divide physics_hz |
     | max_episode_seconds | 10.0 | episode time limit (truncation) [s] |
     | k_h | 100.0 | height reward gain K_h |
-    | h_stimulus | None | h above which height is rewarded [m]; None: 0.05 (one leg), -0.10 (two legs), |
-    |            |      | see `ROBOT_DEFAULTS` for why the 3-D robot is paid from a slight crouch on |
+    | h_stimulus | None | h above which height is rewarded [m]; None: -0.10 (both robots), see |
+    |            |      | `ROBOT_DEFAULTS` for why both are paid from a slight crouch on |
     | h_penalty | -0.20 | h below which squatting is penalised [m] |
     | v_max | 1.0 | horizontal pelvis speed above which r_height is withheld [m/s] |
     | yaw_max | None | facing gate: r_height is withheld while the pelvis faces yaw_max or more [deg] away |
@@ -548,7 +552,7 @@ class RangerJumpEnv(gym.Env):
     | soft_gates | False | the spot and drift gates scale r_height (by spot_radius / distance, drift_max / |
     |            |       | drift) instead of withholding it |
     | k_a | 0.05 | pelvis angular-velocity penalty gain K_a [1/(rad/s)] |
-    | p_fall | None | fall penalty P_fall; None: 100 (one leg), 300 (two legs), see `ROBOT_DEFAULTS` |
+    | p_fall | None | fall penalty P_fall; None: 300 (both robots), see `ROBOT_DEFAULTS` |
     | h_min | -0.60 | fall when h drops below this [m]: the pelvis top (0.97 m standing) is then 0.37 m |
     |       |       | above the ground (chosen under the round-1 motors, whose landings sank deeper) |
     | h_kmin | 0.15 | fall when a knee is lower than this [m] (0.38 m standing) |

@@ -53,6 +53,12 @@ REWARD_SWITCH_AT = {1: 2, 2: 7}
 # the start rate (with a tighter speed gate), 7 %.
 ANNEAL_LR_TO = {1: 0.0, 2: 0.333}
 
+# --gamma default per robot. One leg: 0.999, a horizon of about 1,000 control steps (20 s), longer than a
+# 10-s episode: with 0.995 (200 steps, 4 s) "jump once as high as possible, then fall" paid more than hopping
+# on, and the 150 N·m robot jumped once and fell in every test; at 0.999 (with the fall penalty and the
+# in-place options below) it hops on and lands. Two legs: 0.995, the discount its settings were tuned at.
+GAMMA = {1: 0.999, 2: 0.995}
+
 # What a new run adds to --env-kwargs (where not given) per robot: options of training and of what the
 # policy observes, not of the robot (config.json records them, and every jump test replays them). Two legs:
 # - randomize_dynamics 0.15: every episode scales the ground's friction, the links' masses and the motors'
@@ -68,8 +74,12 @@ ANNEAL_LR_TO = {1: 0.0, 2: 0.333}
 #   more inputs, clipped to +-1 m). The paper's observation has velocities only, so a policy paid for
 #   jumping in place cannot see how far it has drifted: without it, 2 of 3 seeds drifted 1.0-3.2 m in 30 s;
 #   with it (and the same reward), 0.25-0.98 m.
+# One leg, tuned on the baselines (50 N·m alone, 150 N·m) rather than on a curriculum:
+# - observe_spot, spot_radius 0.25, soft_gates: a jump in place. The planar robot sees its offset from the
+#   start spot, and the height reward is scaled by 0.25 m / distance beyond 0.25 m from it. Without them the
+#   one-legged hoppers travelled 6-15 m in a 30-s test; with them, the 50 N·m robot stays within 0.35 m.
 TRAIN_ENV_DEFAULTS: dict[int, dict[str, Any]] = {
-    1: {},
+    1: {"observe_spot": True, "spot_radius": 0.25, "soft_gates": True},
     2: {"randomize_dynamics": 0.15, "heading_frame": True, "theta_d_clip": 25.0, "observe_spot": True},
 }
 
@@ -84,6 +94,10 @@ def resolved_exploration(legs: int, exploration: str) -> str:
 
 def resolved_anneal_lr_to(legs: int, anneal_lr_to: float | None) -> float:
     return ANNEAL_LR_TO.get(legs, 0.0) if anneal_lr_to is None else anneal_lr_to
+
+
+def resolved_gamma(legs: int, gamma: float | None) -> float:
+    return GAMMA.get(legs, 0.995) if gamma is None else gamma
 
 
 def resolved_env_kwargs(legs: int, text: str) -> str:
@@ -122,11 +136,10 @@ def resolved_symmetric_policy(legs: int, symmetric_policy: str | bool) -> bool:
 
 
 def resolved_init_action(legs: int, init_action: str) -> str:
-    """--init-action auto: the 3-D robot starts from a standing policy (at mid-range it falls within a
-    third of a second and learns to crouch, not to jump); the planar one from zero, as it always has."""
-    if init_action != "auto":
-        return init_action
-    return "standing" if legs == 2 else "zero"
+    """--init-action auto: both robots start from a standing policy. The 3-D robot at mid-range falls within
+    a third of a second and learns to crouch, not to jump; the planar one, started from zero, learned to stand
+    still at 50 N·m before a hop paid (with the lower H_stimulus of ranger_env.ROBOT_DEFAULTS it hops)."""
+    return "standing" if init_action == "auto" else init_action
 
 
 def check_args(args: Any) -> dict[str, Any]:
@@ -155,9 +168,10 @@ def check_args(args: Any) -> dict[str, Any]:
             raise UsageError(f"--{name.replace('_', '-')} must be > 0, got {getattr(args, name)}")
     if args.anneal_lr_to is not None and not (math.isfinite(args.anneal_lr_to) and 0.0 <= args.anneal_lr_to <= 1.0):
         raise UsageError(f"--anneal-lr-to must be a fraction between 0 and 1, got {args.anneal_lr_to}")
+    if args.gamma is not None and not (math.isfinite(args.gamma) and 0 < args.gamma <= 1):
+        raise UsageError(f"--gamma must be in (0, 1] (or left out: the robot's own), got {args.gamma}")
     for name, ok, allowed in (
         ("learning_rate", args.learning_rate > 0, "> 0"),
-        ("gamma", 0 < args.gamma <= 1, "in (0, 1]"),
         ("gae_lambda", 0 <= args.gae_lambda <= 1, "in [0, 1]"),
         ("clip_coef", args.clip_coef > 0, "> 0"),
         ("ent_coef", args.ent_coef >= 0, ">= 0"),
@@ -396,7 +410,7 @@ def resolve_run_config(config: dict[str, Any]) -> dict[str, Any]:
         raise UsageError(f"legs must be 1 or 2, got {legs!r}")
     for name, resolve in (("init_action", resolved_init_action), ("exploration", resolved_exploration),
                           ("symmetric_policy", resolved_symmetric_policy), ("anneal_lr_to", resolved_anneal_lr_to),
-                          ("switch_env_kwargs", resolved_switch_env_kwargs)):  # fmt: skip
+                          ("gamma", resolved_gamma), ("switch_env_kwargs", resolved_switch_env_kwargs)):  # fmt: skip
         if name in cfg:
             cfg[name] = resolve(legs, cfg[name])
     if isinstance(cfg.get("switch_env_kwargs"), str):
@@ -427,7 +441,7 @@ def resolve_args(args: Any, saved: dict[str, Any] | None) -> dict[str, Any]:
     resumes, whose env it keeps) and the derived batch sizes; return the run's config.json, without provenance."""
     flags = asdict(args)
     cfg = resolve_run_config(flags if saved is None else {**flags, "env_config": saved["env_config"]})
-    for name in ("init_action", "exploration", "symmetric_policy", "anneal_lr_to", "curriculum_steps",
+    for name in ("init_action", "exploration", "symmetric_policy", "anneal_lr_to", "gamma", "curriculum_steps",
                  "reward_switch_steps"):  # fmt: skip
         setattr(args, name, cfg[name])
     args.switch_env_kwargs = json.dumps(cfg["switch_env_kwargs"])

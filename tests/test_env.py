@@ -432,20 +432,21 @@ def test_a_switch_may_lengthen_the_episode():
     env.close()
 
 
-def test_robot_defaults_differ_where_documented():
+def test_robot_defaults_are_the_documented_ones():
     """h_stimulus and p_fall default to each robot's value and are recorded resolved; a given value wins."""
     from ranger_env import ROBOT_DEFAULTS, resolved_config
 
-    for legs, h, p in ((1, 0.05, 100.0), (2, -0.10, 300.0)):
+    for legs, h, p in ((1, -0.10, 300.0), (2, -0.10, 300.0)):
         assert ROBOT_DEFAULTS[legs]["h_stimulus"] == h
         assert resolved_config({"legs": legs})["h_stimulus"] == h and resolved_config({"legs": legs})["p_fall"] == p
         env = RangerJumpEnv(legs=legs)
         assert env.h_stimulus == h and env.config["h_stimulus"] == h and env.p_fall == p
         assert env._reward_height(0.0, 0.0, 0.0) == pytest.approx(100.0 * max(0.0, -h) ** 3)
         env.close()
-    env = RangerJumpEnv(legs=2, h_stimulus=0.05)
-    assert env.config["h_stimulus"] == 0.05 and env._reward_height(0.0, 0.0, 0.0) == 0.0
-    env.close()
+    for legs in (1, 2):
+        env = RangerJumpEnv(legs=legs, h_stimulus=0.05, p_fall=100.0)
+        assert env.config["h_stimulus"] == 0.05 and env._reward_height(0.0, 0.0, 0.0) == 0.0 and env.p_fall == 100.0
+        env.close()
 
 
 def test_turned_start_faces_away_from_d_on_its_feet():

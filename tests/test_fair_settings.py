@@ -49,3 +49,31 @@ def test_the_arms_of_an_experiment_differ_only_in_their_torque_limits(legs, how,
     from ranger_env import ENV_SETTINGS
 
     assert set(first["env_config"]) == set(ENV_SETTINGS)
+
+
+# The flags the committed baselines were launched with to set what are now the one-legged defaults.
+SETTINGS_FLAGS = ("--env-kwargs", "--gamma", "--init-action")
+
+
+@pytest.mark.parametrize("run", sorted(p.name for p in (ROOT / "results" / "baselines").glob("1leg_*")))
+def test_the_one_legged_defaults_are_the_settings_the_baselines_were_trained_with(run):
+    """results/baselines was trained with the settings as flags, before they became the defaults: its commands
+    without those flags resolve, today, to the same PPO settings and the same env, setting for setting."""
+    import json
+    import shlex
+
+    saved = json.loads((ROOT / "results" / "baselines" / run / "config.json").read_text())
+    argv = shlex.split(saved["command"])[2:]
+    kept = []
+    while argv:
+        flag = argv.pop(0)
+        if flag in SETTINGS_FLAGS:
+            argv.pop(0)
+        else:
+            kept.append(flag)
+    cfg = resolved(kept)
+    assert cfg["env_config"] == saved["env_config"]
+    ppo = {k: cfg[k] for k in saved["ppo"]}
+    assert ppo == saved["ppo"]
+    for name in ("switch_env_kwargs", "reward_switch_steps", "curriculum_steps"):
+        assert cfg[name] == saved[name], name

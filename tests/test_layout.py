@@ -22,6 +22,11 @@ TINY = ["--t-e", "100", "--t-a", "50", "--total-timesteps", "4096", "--curriculu
         "--num-steps", "256", "--env-groups", "2", "--num-workers", "2", "--save-every", "2048", "--eval-seconds", "2",
         "--no-tensorboard"]  # fmt: skip
 
+# The one-legged robot's defaults when the rows were recorded (they changed after: settings.GAMMA,
+# settings.TRAIN_ENV_DEFAULTS, ranger_env.ROBOT_DEFAULTS); the same settings give the same numbers.
+RECORDED_DEFAULTS = {1: ["--gamma", "0.995", "--init-action", "zero", "--env-kwargs", json.dumps(
+    {"h_stimulus": 0.05, "p_fall": 100.0, "observe_spot": False, "spot_radius": None, "soft_gates": False})], 2: []}
+
 
 def run_cli(*args: str, script: str = "ppo_jump.py") -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, script, *args], cwd=ROOT, capture_output=True, text=True, timeout=600)
@@ -42,7 +47,8 @@ def test_tiny_curriculum_runs_give_the_rows_recorded_before_the_restructuring(tm
     if (here["cpu"], here["numpy_blas"]) != (recorded["cpu"], recorded["numpy_blas"]):
         pytest.skip(f"rows recorded on {recorded['cpu']} ({recorded['numpy_blas']}), this is {here['cpu']} "
                     f"({here['numpy_blas']}): reruns elsewhere agree only statistically")  # fmt: skip
-    done = run_cli("--legs", str(legs), *TINY, "--results-dir", str(tmp_path), "--run-name", "tiny")
+    done = run_cli("--legs", str(legs), *TINY, *RECORDED_DEFAULTS[legs], "--results-dir", str(tmp_path),
+                   "--run-name", "tiny")  # fmt: skip
     assert done.returncode == 0, done.stderr[-2000:]
     for kind in ("train", "eval"):
         got, want = rows(tmp_path / "tiny" / f"{kind}.csv"), rows(DATA / f"tiny_{legs}leg_{kind}.csv")

@@ -100,11 +100,11 @@ def test_standing_init_action_holds_the_standing_pose(tmp_path, legs):
                                         init_action="zero"))  # fmt: skip
     zero = ppo_jump.load_policy(zero_dir / "checkpoints" / "ckpt_000000000.pt")[0]
     assert np.abs(zero(obs)).max() < 0.1  # every joint at mid-range
-    # the default, "auto": standing for the 3-D robot, zero for the planar one, recorded as such
+    # the default, "auto": standing for both robots, recorded as such
     auto_dir = ppo_jump.train(tiny_args(tmp_path, legs=legs, t_a=50.0, total_timesteps=512, run_name="auto"))
-    assert json.loads((auto_dir / "config.json").read_text())["init_action"] == ("standing" if legs == 2 else "zero")
+    assert json.loads((auto_dir / "config.json").read_text())["init_action"] == "standing"
     auto = ppo_jump.load_policy(auto_dir / "checkpoints" / "ckpt_000000000.pt")[0]
-    assert np.abs(auto(obs) - (standing if legs == 2 else 0.0)).max() < 0.1
+    assert np.abs(auto(obs) - standing).max() < 0.1
 
 
 class RecordingEnv(RangerJumpEnv):
@@ -207,8 +207,10 @@ def test_two_legged_defaults_are_resolved_and_recorded(tmp_path):
     one = ppo_jump.train(tiny_args(tmp_path, legs=1, total_timesteps=512, save_every=512))
     config = json.loads((one / "config.json").read_text())
     assert config["exploration"] == "independent" and config["switch_env_kwargs"] == {}
-    assert config["env_config"]["p_fall"] == 100.0 and config["ppo"]["anneal_lr_to"] == 0.0
-    assert config["env_kwargs"] == {} and config["env_config"]["randomize_dynamics"] == 0.0
+    assert config["env_config"]["p_fall"] == 300.0 and config["ppo"]["anneal_lr_to"] == settings.ANNEAL_LR_TO[1]
+    assert config["ppo"]["gamma"] == settings.GAMMA[1] == 0.999 and config["init_action"] == "standing"
+    assert config["env_kwargs"] == settings.TRAIN_ENV_DEFAULTS[1] and config["env_config"]["randomize_dynamics"] == 0.0
+    assert config["env_config"]["observe_spot"] is True and config["env_config"]["spot_radius"] == 0.25
     assert config["env_config"]["heading_frame"] is False and config["symmetric_policy"] is False
     # what is given wins over the robot's default, and the rest of the defaults stay
     given = ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=512, save_every=512, run_name="given",
@@ -666,7 +668,7 @@ class ConstantRewardEnv(CopyTargetEnv):
 
 def test_ppo_learns_to_copy_its_observation(tmp_path):
     args = tiny_args(tmp_path, num_envs=8, num_steps=64, num_minibatches=4, update_epochs=10, learning_rate=3e-3,
-                     total_timesteps=30 * 512, save_every=10**6, init_log_std=-0.5)  # fmt: skip
+                     total_timesteps=30 * 512, save_every=10**6, init_log_std=-0.5, init_action="zero")  # fmt: skip
     run_dir = ppo_jump.train(args, make_env=CopyTargetEnv)
     # not load_policy: that checks the networks against a Ranger robot's inputs and actions, and this task has 2
     ckpt = runfolder.load_checkpoint(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
@@ -688,7 +690,7 @@ def test_time_limit_is_bootstrapped(tmp_path):
     gamma = 0.9
     args = tiny_args(tmp_path, num_envs=4, num_steps=32, num_minibatches=2, update_epochs=10, learning_rate=3e-3,
                      total_timesteps=60 * 128, save_every=10**6, gamma=gamma, norm_reward=False, clip_vloss=False,
-                     env_kwargs=json.dumps({}), anneal_lr=False)  # fmt: skip
+                     env_kwargs=json.dumps({}), anneal_lr=False, init_action="zero")  # fmt: skip
     # episodes of 2 steps: without bootstrapping the value could not exceed 1 + gamma = 1.9
     run_dir = ppo_jump.train(args, make_env=lambda **kw: ConstantRewardEnv(**{**kw, "episode_seconds": 0.04}))
     ckpt = runfolder.load_checkpoint(sorted((run_dir / "checkpoints").glob("*.pt"))[-1])
