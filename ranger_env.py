@@ -226,7 +226,7 @@ def check_env_args(args: dict[str, Any]) -> None:
 # steps; at 300 (with mirror-image exploration noise, ppo_jump.py) falls became rarer million steps by
 # million steps and its jump tests at 50 N·m began to land. At 100 the planar robot at 150 N·m jumped once
 # (about 2,000 of height reward) and fell, in every test; at 300 (with a longer horizon, settings.GAMMA) it
-# hops on and lands.
+# hops on, and lands in about half of its tests.
 ROBOT_DEFAULTS = {1: {"h_stimulus": -0.10, "p_fall": 300.0}, 2: {"h_stimulus": -0.10, "p_fall": 300.0}}
 
 # The reward constants, which may change between two steps (set_reward_args): a reward that tightens at

@@ -56,7 +56,8 @@ ANNEAL_LR_TO = {1: 0.0, 2: 0.333}
 # --gamma default per robot. One leg: 0.999, a horizon of about 1,000 control steps (20 s), longer than a
 # 10-s episode: with 0.995 (200 steps, 4 s) "jump once as high as possible, then fall" paid more than hopping
 # on, and the 150 N·m robot jumped once and fell in every test; at 0.999 (with the fall penalty and the
-# in-place options below) it hops on and lands. Two legs: 0.995, the discount its settings were tuned at.
+# in-place options below) it hops on, and lands in about half of its tests (8 of 15 over 3 seeds at 3M steps).
+# Two legs: 0.995, the discount its settings were tuned at.
 GAMMA = {1: 0.999, 2: 0.995}
 
 # What a new run adds to --env-kwargs (where not given) per robot: options of training and of what the
