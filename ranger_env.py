@@ -227,7 +227,8 @@ def check_env_args(args: dict[str, Any]) -> None:
 # million steps and its jump tests at 50 N·m began to land. At 100 the planar robot at 150 N·m jumped once
 # (about 2,000 of height reward) and fell, in every test; at 300 (with a longer horizon, settings.GAMMA) it
 # hops on, and lands in about half of its tests.
-ROBOT_DEFAULTS = {1: {"h_stimulus": -0.10, "p_fall": 300.0}, 2: {"h_stimulus": -0.10, "p_fall": 300.0}}
+_TUNED_REWARD = {"h_stimulus": -0.10, "p_fall": 300.0}
+ROBOT_DEFAULTS = {1: _TUNED_REWARD, 2: _TUNED_REWARD}
 
 # The reward constants, which may change between two steps (set_reward_args): a reward that tightens at
 # a curriculum switch (ppo_jump.py --switch-env-kwargs).

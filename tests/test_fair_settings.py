@@ -5,6 +5,8 @@ others of its robot only in T_E, T_A and what follows from them (the curriculum 
 from __future__ import annotations
 
 import dataclasses
+import json
+import shlex
 import sys
 from pathlib import Path
 
@@ -59,9 +61,6 @@ SETTINGS_FLAGS = ("--env-kwargs", "--gamma", "--init-action")
 def test_the_one_legged_defaults_are_the_settings_the_baselines_were_trained_with(run):
     """results/baselines was trained with the settings as flags, before they became the defaults: its commands
     without those flags resolve, today, to the same PPO settings and the same env, setting for setting."""
-    import json
-    import shlex
-
     saved = json.loads((ROOT / "results" / "baselines" / run / "config.json").read_text())
     argv = shlex.split(saved["command"])[2:]
     kept = []
