@@ -19,8 +19,8 @@ submits one job array and returns; a job warned by Slurm before its time limit o
 requeued job resumes the run. A job that Slurm stops and requeues with SIGTERM (`scontrol requeue`,
 preemption in REQUEUE mode) resumes the same way. `status` prints the grid: steps done, last jump
 test, robustness report, state. `summary` aggregates the finished runs per experiment (mean +- std over
-seeds of the final and best jump-test height, falls, robustness, wall time) and gives a verdict on each
-of the paper's claims.
+seeds of the final and best jump-test height, falls, robustness, wall time), how many steps each run
+took to reach 90 % of its final jump height, and a verdict on each of the paper's claims.
 """
 
 from __future__ import annotations
@@ -701,6 +701,7 @@ class RunResult:
     minutes: float  # training wall time
     no_fall: dict[str, tuple[int, int]]  # perturbation condition -> (tests without a fall, tests), current report
     setup: tuple[int, int] = (0, 0)  # (total steps, staged_steps) of config.json
+    to_90: int | None = None  # steps to the first jump test at 90 % of the final one's height (steps_to_fraction)
 
     @property
     def jumps_stably(self) -> bool | None:
@@ -725,6 +726,14 @@ def perturbed_no_falls(run_dir: Path) -> dict[str, tuple[int, int]]:
                 for name, c in report["conditions"].items() if name in evaluate.PERTURBATIONS}  # fmt: skip
     except (OSError, ValueError, KeyError, TypeError):
         return {}
+
+
+def steps_to_fraction(steps: np.ndarray, heights: np.ndarray, fraction: float = 0.9) -> int | None:
+    """Sample efficiency: the step of the first jump test whose height reaches `fraction` of the last test's
+    (None: no test, or a last height of 0, which any test reaches)."""
+    if len(heights) == 0 or not heights[-1] > 0:
+        return None
+    return int(steps[int(np.argmax(heights >= fraction * heights[-1]))])
 
 
 def staged_steps(config: dict[str, Any]) -> int:
@@ -757,7 +766,8 @@ def read_results(out_dir: Path) -> dict[str, list[RunResult]]:
             run.folder.name, int(seed), bool(total) and is_finished(run.folder, total), done, last["max_jump_height"],
             float(np.nanmax(heights)), last["fell"] > 0, stable, robust,
             plot_results.training_seconds(run.train) / 60, perturbed_no_falls(run.folder),
-            (total, staged_steps(run.config))))  # fmt: skip
+            (total, staged_steps(run.config)),
+            steps_to_fraction(plot_results.column(ev, "global_step"), heights)))  # fmt: skip
     return {e: sorted(by_experiment[e], key=lambda r: r.seed) for e in EXPERIMENTS if e in by_experiment}
 
 
@@ -842,6 +852,11 @@ def claims(results: dict[str, list[RunResult]]) -> list[tuple[str, str, str]]:
     return out
 
 
+# What the paper says of how fast each experiment learns (its Fig. 6 curves give no numbers)
+PAPER_EFFICIENCY = {"1leg_ta50": "stable jumping by 5M steps", "1leg_ta100": "stable jumping within 2.5M steps",
+                    "1leg_ta150": "stable jumping within 2.5M steps"}
+
+
 def count_of(flags: list[bool]) -> str:
     return f"{sum(flags)} of {len(flags)}" if flags else "-"
 
@@ -889,6 +904,13 @@ def summary_markdown(out_dir: Path) -> str:
             + f"{mean_std([r.minutes for r in done], ' min', '.0f')} | "
             f"{plot_results.PAPER_RESULTS.get((legs, t_e, t_a), '-')} |"
         )
+    lines += ["", "| experiment | steps (stage 1 included) to the first jump test at 90 % of the final one's height, "
+              "per finished seed | mean | the paper (Sect. 5) |", "| --- | --- | --- | --- |"]  # fmt: skip
+    for e, rs in results.items():
+        reached = [(r.seed, r.to_90) for r in rs if r.finished]
+        per_seed = ", ".join(f"s{seed}: " + ("-" if n is None else f"{n / 1e6:.2f}M") for seed, n in reached)
+        known = [n / 1e6 for _, n in reached if n is not None]
+        lines.append(f"| {e} | {per_seed or '-'} | {mean_std(known, 'M', '.2f')} | {PAPER_EFFICIENCY.get(e, '-')} |")
     lines += ["", "| the paper's claim | verdict | final jump test, mean ± std over finished seeds "
                   "(n, how many fell) |", "| --- | --- | --- |"]  # fmt: skip
     lines += [f"| {c} | {v} | {n} |" for c, v, n in claims(results)]

@@ -118,6 +118,17 @@ def test_claim_verdicts_need_every_seed_on_one_side():
     assert sweep.claims(results)[3][1] == "unclear (fewer than 2 finished seeds)"
 
 
+def test_sample_efficiency_is_the_first_test_at_90_percent_of_the_last():
+    import numpy as np
+
+    steps = np.array([0, 1_000_000, 2_000_000, 3_000_000, 4_000_000])
+    assert sweep.steps_to_fraction(steps, np.array([0.0, 0.2, 0.46, 0.41, 0.5])) == 2_000_000  # 0.46 >= 0.45
+    assert sweep.steps_to_fraction(steps, np.array([0.0, 0.2, 0.44, 0.41, 0.5])) == 4_000_000
+    assert sweep.steps_to_fraction(steps, np.array([0.3, 0.1, 0.1, 0.1, 0.1])) == 0  # a drop later: from the start
+    assert sweep.steps_to_fraction(steps, np.zeros(5)) is None  # a robot that never jumped learned nothing
+    assert sweep.steps_to_fraction(steps[:0], steps[:0].astype(float)) is None
+
+
 def test_claim_numbers_say_how_many_final_tests_fell_beside_the_heights():
     """A verdict compares heights only; the falls of the seeds' final jump tests are shown beside them."""
     results = {e: [result(e, s, h) for s, h in ((1, 0.49), (2, 0.50), (3, 0.47))]
