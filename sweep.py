@@ -486,10 +486,13 @@ def check_trainer_args(spec: RunSpec) -> None:
 
 
 def run_launch(args: LaunchArgs) -> int:
+    from runfolder import git_commit
+
     specs = check_launch(args)
     out_dir = Path(specs[0].out_dir)
     jobs = read_jobs(out_dir)
     todo: list[RunSpec] = []
+    here = git_commit()
     for spec in specs:
         done = steps_done(spec.run_dir)
         live = job_state(out_dir, jobs.get(spec.name))
@@ -509,6 +512,11 @@ def run_launch(args: LaunchArgs) -> int:
             if finished:
                 what = "trained; its robustness report runs"
             print(f"{spec.name}: {what} ({spec.total_timesteps:,} steps)")
+            if done and not finished:
+                started = json.loads((spec.run_dir / "config.json").read_text()).get("git_commit")
+                if started and started != here:
+                    print(f"  warning: {spec.name} was started at commit {started[:10]}, this code is "
+                          f"{here[:10]}: a grid's runs, resumes included, come from one commit", file=sys.stderr)
             todo.append(spec)
     if not todo:
         print("nothing to run")
@@ -702,6 +710,7 @@ class RunResult:
     no_fall: dict[str, tuple[int, int]]  # perturbation condition -> (tests without a fall, tests), current report
     setup: tuple[int, int] = (0, 0)  # (total steps, staged_steps) of config.json
     to_90: int | None = None  # steps to the first jump test at 90 % of the final one's height (steps_to_fraction)
+    commits: tuple[str, ...] = ()  # the git commits that trained it: the start's, then each resume's
 
     @property
     def jumps_stably(self) -> bool | None:
@@ -744,6 +753,30 @@ def staged_steps(config: dict[str, Any]) -> int:
     return int(config.get("curriculum_steps") or 0)
 
 
+def run_commits(config: dict) -> tuple[str, ...]:
+    """The commits that trained a run, from its config.json: the start's, then each resume's."""
+    found = [config.get("git_commit"), *(r.get("git_commit") for r in config.get("resumed", []))]
+    return tuple(c for c in found if c)
+
+
+def commits_line(results: dict[str, list[RunResult]]) -> str:
+    """One line on the code the grid's runs were trained with: a comparison's runs come from one commit."""
+    runs = [r for rs in results.values() for r in rs]
+    used: dict[str, list[str]] = {}
+    for r in runs:
+        for c in dict.fromkeys(r.commits):
+            used.setdefault(c, []).append(r.name)
+    if not used:
+        return "Code: no run records its commit."
+    if len(used) == 1:
+        return f"Code: all {len(runs)} runs, resumes included, trained from commit {next(iter(used))}."
+    counted = sorted(used.items(), key=lambda kv: -len(kv[1]))
+    parts = "; ".join(f"{c[:10]}: {len(names)} run{'s' if len(names) > 1 else ''}" for c, names in counted[:3])
+    more = f"; {len(counted) - 3} more" if len(counted) > 3 else ""
+    return (f"Code: the {len(runs)} runs were trained from {len(used)} commits ({parts}{more}), not one: "
+            f"each run's config.json names its own (git_commit, resumed).")
+
+
 def read_results(out_dir: Path) -> dict[str, list[RunResult]]:
     """Every run of the grid folder, by experiment name."""
     import plot_results
@@ -767,7 +800,7 @@ def read_results(out_dir: Path) -> dict[str, list[RunResult]]:
             float(np.nanmax(heights)), last["fell"] > 0, stable, robust,
             plot_results.training_seconds(run.train) / 60, perturbed_no_falls(run.folder),
             (total, staged_steps(run.config)),
-            steps_to_fraction(plot_results.column(ev, "global_step"), heights)))  # fmt: skip
+            steps_to_fraction(plot_results.column(ev, "global_step"), heights), run_commits(run.config)))  # fmt: skip
     return {e: sorted(by_experiment[e], key=lambda r: r.seed) for e in EXPERIMENTS if e in by_experiment}
 
 
@@ -878,7 +911,8 @@ def summary_markdown(out_dir: Path) -> str:
     if not results:
         raise UsageError(f"{out_dir}: no grid runs with a jump test yet (launch writes them)")
     perturbations = list(evaluate.PERTURBATIONS)
-    lines = ["| experiment | finished runs | final jump test | best jump test | final tests that fell | "
+    lines = [commits_line(results), "",
+             "| experiment | finished runs | final jump test | best jump test | final tests that fell | "
              "stable in place | robustness report passes | both | "
              + " | ".join(f"{p.split(' every ')[0]}: tests without a fall" for p in perturbations)
              + " | training time per run | paper, 30M steps |",

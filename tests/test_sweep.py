@@ -129,6 +129,17 @@ def test_sample_efficiency_is_the_first_test_at_90_percent_of_the_last():
     assert sweep.steps_to_fraction(steps[:0], steps[:0].astype(float)) is None
 
 
+def test_the_summary_says_whether_the_grids_runs_come_from_one_commit():
+    """A comparison's runs come from one commit, resumes included: the summary's first line says so, or names them."""
+    runs = {"1leg_ta50": [result("1leg_ta50", s, 0.4) for s in (1, 2)]}
+    for r in runs["1leg_ta50"]:
+        r.commits = sweep.run_commits({"git_commit": "a" * 40, "resumed": [{"git_commit": "a" * 40}]})
+    assert sweep.commits_line(runs) == f"Code: all 2 runs, resumes included, trained from commit {'a' * 40}."
+    runs["1leg_ta50"][1].commits = sweep.run_commits({"git_commit": "a" * 40, "resumed": [{"git_commit": "b" * 40}]})
+    line = sweep.commits_line(runs)
+    assert "from 2 commits" in line and "aaaaaaaaaa: 2 runs" in line and "bbbbbbbbbb: 1 run)" in line
+
+
 def test_claim_numbers_say_how_many_final_tests_fell_beside_the_heights():
     """A verdict compares heights only; the falls of the seeds' final jump tests are shown beside them."""
     results = {e: [result(e, s, h) for s, h in ((1, 0.49), (2, 0.50), (3, 0.47))]
@@ -278,14 +289,20 @@ def test_local_grid_runs_skips_what_is_finished_and_resumes_what_was_stopped(tmp
     assert 0 < stopped_at < 40960 and sweep.live_trainer(run_dir) is None, text
     status = run_sweep("status", str(tmp_path)).stdout
     assert "stopped (launch resumes it)" in status and "1leg_ta100_s1" in status and "finished" in status
+    config = json.loads((run_dir / "config.json").read_text())
+    (run_dir / "config.json").write_text(json.dumps({**config, "git_commit": "0" * 40}))  # as if started elsewhere
     out = run_sweep("launch", *long_args)
     assert out.returncode == 0 and f"resumes at {stopped_at:,}" in out.stdout, out.stdout + out.stderr
+    assert "warning: 1leg_ta50_s1 was started at commit 0000000000, this code is" in out.stderr, out.stderr
     assert sweep.steps_done(run_dir) >= 40960
     resumed = json.loads((run_dir / "config.json").read_text())["resumed"]
     assert [r["global_step"] for r in resumed] == [stopped_at]
+    config = json.loads((run_dir / "config.json").read_text())  # the resume rewrote it from the checkpoint's
+    (run_dir / "config.json").write_text(json.dumps({**config, "git_commit": "0" * 40}))
 
     summary = run_sweep("summary", str(tmp_path)).stdout
     assert "| 1leg_ta100 | 2 |" in summary and "| 1leg_ta50 | 1 |" in summary, summary
+    assert "trained from 2 commits (" in summary.splitlines()[0] and "0000000000: 1 run" in summary, summary
     row = next(line for line in summary.splitlines() if line.startswith("| 1leg_ta100 |")).split("|")
     assert row[7].strip().endswith("of 1")  # robustness: s1's report counts, s2 has none
     assert [row[k].strip().endswith("of 1 (1 run)") for k in (9, 10, 11)] == [True] * 3, row  # pushes, latency
