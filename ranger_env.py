@@ -226,9 +226,11 @@ def check_env_args(args: dict[str, Any]) -> None:
 # steps; at 300 (with mirror-image exploration noise, ppo_jump.py) falls became rarer million steps by
 # million steps and its jump tests at 50 N·m began to land. At 100 the planar robot at 150 N·m jumped once
 # (about 2,000 of height reward) and fell, in every test; at 300 (with a longer horizon, settings.GAMMA) it
-# hops on, and lands in about half of its tests.
+# hops on, and lands in about half of its tests. The 3-D robot then gets 1,000, about the height reward of
+# one 0.5-m jump: at 300 its 150 -> 50 curriculum jumped once (0.5 m) and fell in every test, at 1,000 it
+# lands (5 of 5 reset seeds, through finer solves), and 100 -> 50 still lands.
 _TUNED_REWARD = {"h_stimulus": -0.10, "p_fall": 300.0}
-ROBOT_DEFAULTS = {1: _TUNED_REWARD, 2: _TUNED_REWARD}
+ROBOT_DEFAULTS = {1: _TUNED_REWARD, 2: {**_TUNED_REWARD, "p_fall": 1000.0}}
 
 # The reward constants, which may change between two steps (set_reward_args): a reward that tightens at
 # a curriculum switch (ppo_jump.py --switch-env-kwargs).
@@ -553,7 +555,7 @@ class RangerJumpEnv(gym.Env):
     | soft_gates | False | the spot and drift gates scale r_height (by spot_radius / distance, drift_max / |
     |            |       | drift) instead of withholding it |
     | k_a | 0.05 | pelvis angular-velocity penalty gain K_a [1/(rad/s)] |
-    | p_fall | None | fall penalty P_fall; None: 300 (both robots), see `ROBOT_DEFAULTS` |
+    | p_fall | None | fall penalty P_fall; None: 300 (one leg), 1000 (two legs), see `ROBOT_DEFAULTS` |
     | h_min | -0.60 | fall when h drops below this [m]: the pelvis top (0.97 m standing) is then 0.37 m |
     |       |       | above the ground (chosen under the round-1 motors, whose landings sank deeper) |
     | h_kmin | 0.15 | fall when a knee is lower than this [m] (0.38 m standing) |

@@ -436,7 +436,7 @@ def test_robot_defaults_are_the_documented_ones():
     """h_stimulus and p_fall default to each robot's value and are recorded resolved; a given value wins."""
     from ranger_env import ROBOT_DEFAULTS, resolved_config
 
-    for legs, h, p in ((1, -0.10, 300.0), (2, -0.10, 300.0)):
+    for legs, h, p in ((1, -0.10, 300.0), (2, -0.10, 1000.0)):
         assert ROBOT_DEFAULTS[legs]["h_stimulus"] == h
         assert resolved_config({"legs": legs})["h_stimulus"] == h and resolved_config({"legs": legs})["p_fall"] == p
         env = RangerJumpEnv(legs=legs)

@@ -22,10 +22,11 @@ TINY = ["--t-e", "100", "--t-a", "50", "--total-timesteps", "4096", "--curriculu
         "--num-steps", "256", "--env-groups", "2", "--num-workers", "2", "--save-every", "2048", "--eval-seconds", "2",
         "--no-tensorboard"]  # fmt: skip
 
-# The one-legged robot's defaults when the rows were recorded (they changed after: settings.GAMMA,
+# Each robot's defaults when the rows were recorded (they changed after: settings.GAMMA,
 # settings.TRAIN_ENV_DEFAULTS, ranger_env.ROBOT_DEFAULTS); the same settings give the same numbers.
 RECORDED_DEFAULTS = {1: ["--gamma", "0.995", "--init-action", "zero", "--env-kwargs", json.dumps(
-    {"h_stimulus": 0.05, "p_fall": 100.0, "observe_spot": False, "spot_radius": None, "soft_gates": False})], 2: []}
+    {"h_stimulus": 0.05, "p_fall": 100.0, "observe_spot": False, "spot_radius": None, "soft_gates": False})],
+    2: ["--env-kwargs", json.dumps({"p_fall": 300.0})]}
 
 
 def run_cli(*args: str, script: str = "ppo_jump.py") -> subprocess.CompletedProcess:

@@ -198,7 +198,7 @@ def test_two_legged_defaults_are_resolved_and_recorded(tmp_path):
     run_dir = ppo_jump.train(tiny_args(tmp_path, legs=2, total_timesteps=512, save_every=512))
     config = json.loads((run_dir / "config.json").read_text())
     assert config["exploration"] == "mirror" and config["switch_env_kwargs"] == settings.SWITCH_DEFAULTS[2]
-    assert config["env_config"]["p_fall"] == 300.0 and config["env_config"]["h_stimulus"] == -0.10
+    assert config["env_config"]["p_fall"] == 1000.0 and config["env_config"]["h_stimulus"] == -0.10
     assert config["ppo"]["anneal_lr_to"] == settings.ANNEAL_LR_TO[2] > 0
     assert config["env_kwargs"] == settings.TRAIN_ENV_DEFAULTS[2] and config["env_config"]["randomize_dynamics"] == 0.15
     assert config["env_config"]["heading_frame"] is True and config["env_config"]["theta_d_clip"] == 25.0
