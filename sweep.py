@@ -35,6 +35,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any
@@ -762,16 +763,13 @@ def run_commits(config: dict) -> tuple[str, ...]:
 def commits_line(results: dict[str, list[RunResult]]) -> str:
     """One line on the code the grid's runs were trained with: a comparison's runs come from one commit."""
     runs = [r for rs in results.values() for r in rs]
-    used: dict[str, list[str]] = {}
-    for r in runs:
-        for c in dict.fromkeys(r.commits):
-            used.setdefault(c, []).append(r.name)
+    used = Counter(c for r in runs for c in dict.fromkeys(r.commits))  # runs per commit
     if not used:
         return "Code: no run records its commit."
     if len(used) == 1:
         return f"Code: all {len(runs)} runs, resumes included, trained from commit {next(iter(used))}."
-    counted = sorted(used.items(), key=lambda kv: -len(kv[1]))
-    parts = "; ".join(f"{c[:10]}: {len(names)} run{'s' if len(names) > 1 else ''}" for c, names in counted[:3])
+    counted = used.most_common()
+    parts = "; ".join(f"{c[:10]}: {n} run{'s' if n > 1 else ''}" for c, n in counted[:3])
     more = f"; {len(counted) - 3} more" if len(counted) > 3 else ""
     return (f"Code: the {len(runs)} runs were trained from {len(used)} commits ({parts}{more}), not one: "
             f"each run's config.json names its own (git_commit, resumed).")
