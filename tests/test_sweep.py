@@ -315,6 +315,44 @@ def test_local_grid_runs_skips_what_is_finished_and_resumes_what_was_stopped(tmp
     assert "warning: 1leg_ta100 pools finished runs of different lengths" in run_sweep("summary", str(tmp_path)).stderr
 
 
+def test_a_backgrounded_launcher_stops_on_sigint_and_a_trainer_stopped_from_outside_stops_the_grid(tmp_path):
+    """Started as a script's `launch ... &` does (SIGINT ignored), two runs, one at a time."""
+    args = ["launch", "--experiments", "1leg_ta50", "1leg_ta100", "--seeds", "1", "--total-timesteps", "40960",
+            "--save-every", "20480", "--out-dir", str(tmp_path), "--jobs", "1", "--cpus-per-job", "1",
+            "--robustness-seeds", "0", f"--ppo-args={TINY}"]  # fmt: skip
+    first, second = tmp_path / "1leg_ta50_s1", tmp_path / "1leg_ta100_s1"
+
+    def start_and_wait_for_training() -> subprocess.Popen:
+        proc = subprocess.Popen([sys.executable, str(ROOT / "sweep.py"), *args], cwd=ROOT, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))  # fmt: skip
+        def rows() -> int:
+            return len((first / "train.csv").read_text().splitlines()) if (first / "train.csv").exists() else 0
+
+        before, deadline = rows(), time.time() + 300
+        while sweep.live_trainer(first) is None or rows() < before + 2:  # training, its stop signals in place
+            assert time.time() < deadline and proc.poll() is None, proc.communicate()[0]
+            time.sleep(0.5)
+        return proc
+
+    # SIGINT to the trainer alone: it checkpoints, and the launcher starts no second run
+    proc = start_and_wait_for_training()
+    os.kill(sweep.live_trainer(first), signal.SIGINT)
+    text = proc.communicate(timeout=300)[0]
+    assert proc.returncode == 130, text
+    assert "starting none of the 1 waiting run(s)" in text and not second.exists(), text
+    assert 0 < sweep.steps_done(first) < 40960, text
+
+    # SIGINT to the launcher, which came with SIGINT ignored: its trainer checkpoints, it exits
+    proc = start_and_wait_for_training()
+    before = sweep.steps_done(first)
+    proc.send_signal(signal.SIGINT)
+    text = proc.communicate(timeout=300)[0]
+    assert proc.returncode == 130 and "stopping: every running trainer writes a checkpoint" in text, text
+    assert sweep.live_trainer(first) is None and before <= sweep.steps_done(first) < 40960, text
+    assert not second.exists(), text
+
+
 # ---------------------------------------------------------------------------- a real Slurm
 def slurm_env() -> dict[str, str]:
     """Start the one-node cluster of tests/slurm_cluster.sh (or fail saying why); its environment."""
