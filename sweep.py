@@ -571,14 +571,14 @@ def launch_local(args: LaunchArgs, todo: list[RunSpec], folder: Path, jobs: dict
 
     signal.signal(signal.SIGTERM, interrupt)
     signal.signal(signal.SIGINT, interrupt)  # also where it came ignored: a shell script's `launch ... &`
-    stopped_outside = None  # a trainer stopped by someone else's signal: start no more runs
+    stopped_outside = False  # a trainer stopped by someone else's signal: start no more runs
     for spec in todo:  # a second launch leaves them to this one
         jobs[spec.name] = {"launcher": "local", "host": socket.gethostname(), "launcher_pid": os.getpid(),
                            "submitted": time.strftime("%Y-%m-%d %H:%M:%S")}  # fmt: skip
     write_jobs(out_dir, jobs, [spec.name for spec in todo])
     try:
         while pending or running:
-            while pending and len(running) < at_once and not stopped_outside:
+            while pending and len(running) < at_once:
                 spec = pending.pop(0)
                 job = ex.submit(TrainJob(spec, args.cpus_per_job))
                 jobs[spec.name] |= {"job_id": job.job_id, "started": time.strftime("%Y-%m-%d %H:%M:%S")}
@@ -593,8 +593,8 @@ def launch_local(args: LaunchArgs, todo: list[RunSpec], folder: Path, jobs: dict
                 try:
                     res = job.result()
                     print(f"{spec.name}: {res['state']} at {res['steps']:,} steps", flush=True)
-                    if res["state"] == "stopped" and not stopped_outside:
-                        stopped_outside = spec.name
+                    if res["state"] == "stopped":
+                        stopped_outside = True
                         if pending:
                             print(f"{spec.name} was stopped from outside: starting none of the {len(pending)} "
                                   f"waiting run(s); `launch` again resumes the grid", flush=True)  # fmt: skip
