@@ -5,6 +5,7 @@
     python evaluate.py jump-test CKPT --seeds 10 --start-yaw 180   # ... started turned away from d (two legs)
     python evaluate.py robustness CKPT       # finer solves and perturbed worlds, into the run folder
     python evaluate.py filmstrip CKPT --out strip.png [--gif jump.gif]        # Fig. 5/7-style snapshots
+    python evaluate.py filmstrip CKPT1 CKPT2 CKPT3 --out fig5.png            # one strip each, stacked (Fig. 5)
     python evaluate.py switch CKPT --to 50   # what a curriculum switch does to the policy's torque inputs
     python evaluate.py trace CKPT --seeds 5  # where the pelvis goes during a jump test (CSV, once a second)
 
@@ -282,6 +283,19 @@ def tile_frames(frames: Sequence[np.ndarray], columns: int | None = None, pad: i
     return canvas
 
 
+def stack_strips(strips: Sequence[np.ndarray], pad: int = 4, background: int = 255) -> np.ndarray:
+    """Tiled strips (HxWx3 uint8, widths may differ) stacked top to bottom, `pad` pixels apart,
+    left-aligned on a `background` canvas as wide as the widest."""
+    width = max(s.shape[1] for s in strips)
+    shape = (sum(s.shape[0] for s in strips) + pad * (len(strips) - 1), width, 3)
+    canvas = np.full(shape, background, dtype=np.uint8)
+    top = 0
+    for strip in strips:
+        canvas[top : top + strip.shape[0], : strip.shape[1]] = strip[..., :3]
+        top += strip.shape[0] + pad
+    return canvas
+
+
 def label_frame(frame: np.ndarray, text: str) -> np.ndarray:
     """A copy of `frame` with `text` in its top-left corner on a white box."""
     from PIL import Image, ImageDraw, ImageFont
@@ -315,13 +329,13 @@ class RenderError(Exception):
 
 
 def record_jump(env: Any, act: Callable[[np.ndarray], np.ndarray], *, seconds: float = 30.0, frames: int = 8,
-                margin_s: float = 0.2, seed: int = 0, movie: bool = False,
-                views: Sequence[str] = ("side",)) -> JumpClip:  # fmt: skip
+                margin_s: float = 0.2, seed: int = 0, movie: bool = False, views: Sequence[str] = ("side",),
+                title: str = "") -> JumpClip:  # fmt: skip
     """Find the highest jump of a jump test, then replay the test to render it.
 
     The first pass records heights only (rendering 30 s of frames would cost time and memory);
     then one replay per view (`VIEWS`), from the same seed with the deterministic policy, renders
-    just the window.
+    just the window. `title`, when given, starts every frame's label.
     """
     unknown = [v for v in views if v not in VIEWS]
     if unknown or not views:
@@ -348,7 +362,8 @@ def record_jump(env: Any, act: Callable[[np.ndarray], np.ndarray], *, seconds: f
         shots.append(replay.frames)
 
     def labelled(frames: dict[int, np.ndarray], k: int, view: str) -> np.ndarray:
-        text = f"t={(k - takeoff) * dt:+.2f} s  h={trace.heights[k]:.2f} m" + (f"  {view}" if len(views) > 1 else "")
+        text = (f"{title}  " if title else "") + f"t={(k - takeoff) * dt:+.2f} s  h={trace.heights[k]:.2f} m"
+        text += f"  {view}" if len(views) > 1 else ""
         return label_frame(np.asarray(frames[k]), text)
 
     return JumpClip(
@@ -525,15 +540,17 @@ class FilmstripArgs:
     Runs the deterministic policy for one jump test at the run's T_A, in the run's env and from its
     seed, as the logged jump tests do. Picks the flight with the highest apex and tiles FRAMES
     evenly spaced frames from MARGIN s before take-off to MARGIN s after landing into one PNG;
-    optionally also writes that stretch as a real-time GIF.
+    optionally also writes that stretch as a real-time GIF. Several checkpoints give one strip
+    each, stacked top to bottom in the order given, each frame labelled with its run's torque
+    limit (Fig. 5: one leg at 50, 100 and 150 N·m).
     """
 
-    checkpoint: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="CHECKPOINT")]
-    """checkpoint file written by ppo_jump.py, or an open-loop jump written by bound.py (.json)"""
+    checkpoints: Annotated[tuple[Path, ...], tyro.conf.Positional, tyro.conf.arg(metavar="CHECKPOINT")]
+    """checkpoint files written by ppo_jump.py, or open-loop jumps written by bound.py (.json): one strip each"""
     out: Path = Path("filmstrip.png")
     """PNG to write"""
     gif: Path | None = None
-    """also write the jump as an animated GIF here"""
+    """also write the jump as an animated GIF here (one checkpoint only)"""
     frames: int = 8
     """frames in the strip"""
     columns: int | None = None
@@ -555,6 +572,10 @@ def run_filmstrip_command(args: FilmstripArgs, make_env=RangerJumpEnv) -> int:
 
     if args.frames < 1 or not (math.isfinite(args.seconds) and args.seconds > 0) or args.margin < 0:
         raise UsageError("--frames must be >= 1, --seconds a finite number > 0 and --margin >= 0")
+    if not args.checkpoints:
+        raise UsageError("give at least one CHECKPOINT")
+    if args.gif is not None and len(args.checkpoints) > 1:
+        raise UsageError(f"--gif takes one CHECKPOINT, got {len(args.checkpoints)}: leave --gif out to stack strips")
     views = args.views
     if views is not None and (not views or any(v not in VIEWS for v in views)):
         raise UsageError(f"--views must be some of {', '.join(VIEWS)}, got {' '.join(views) or 'none'}")
@@ -562,24 +583,28 @@ def run_filmstrip_command(args: FilmstripArgs, make_env=RangerJumpEnv) -> int:
         raise UsageError(f"--torque-limit must be > 0 N·m (or left out: the run's T_A), got {args.torque_limit}")
     if args.seed is not None and args.seed < 0:
         raise UsageError(f"--seed must be >= 0 (or left out: the run's seed), got {args.seed}")
-    act, config, env_config = _policy(args.checkpoint)
-    if views is None:
-        views = ("side", "front") if int(config["legs"]) == 2 else ("side",)
-    torque_limit = args.torque_limit if args.torque_limit is not None else float(config["t_a"])
-    env = make_env(legs=int(config["legs"]), torque_limit=torque_limit, render_mode="rgb_array",
-                   **{**env_config, **standing_start(env_config), "max_episode_seconds": args.seconds})  # fmt: skip
-    seed = args.seed if args.seed is not None else int(config.get("seed") or 0)
-    try:
-        clip = record_jump(env, act, seconds=args.seconds, frames=args.frames, margin_s=args.margin, seed=seed,
-                           movie=args.gif is not None, views=views)  # fmt: skip
-    except RenderError as e:
-        raise UsageError(str(e)) from None
-    finally:
-        env.close()
+    strips = []
+    for checkpoint in args.checkpoints:
+        act, config, env_config = _policy(checkpoint)
+        run_views = views if views is not None else (("side", "front") if int(config["legs"]) == 2 else ("side",))
+        torque_limit = args.torque_limit if args.torque_limit is not None else float(config["t_a"])
+        env = make_env(legs=int(config["legs"]), torque_limit=torque_limit, render_mode="rgb_array",
+                       **{**env_config, **standing_start(env_config), "max_episode_seconds": args.seconds})  # fmt: skip
+        seed = args.seed if args.seed is not None else int(config.get("seed") or 0)
+        title = f"{torque_limit:g} N·m" if len(args.checkpoints) > 1 else ""
+        try:
+            clip = record_jump(env, act, seconds=args.seconds, frames=args.frames, margin_s=args.margin, seed=seed,
+                               movie=args.gif is not None, views=run_views, title=title)  # fmt: skip
+        except RenderError as e:
+            raise UsageError(f"{checkpoint}: {e}") from None
+        finally:
+            env.close()
+        columns = args.columns if args.columns is not None else (clip.per_row if len(run_views) > 1 else None)
+        strips.append(tile_frames(clip.strip, columns))
+        print(f"{checkpoint}: apex {clip.apex:.3f} m at {torque_limit:g} N·m, {len(clip.strip)} frames")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    columns = args.columns if args.columns is not None else (clip.per_row if len(views) > 1 else None)
-    Image.fromarray(tile_frames(clip.strip, columns)).save(args.out)
-    print(f"wrote {args.out} ({len(clip.strip)} frames, apex {clip.apex:.3f} m, {torque_limit:g} N·m)")
+    Image.fromarray(stack_strips(strips)).save(args.out)
+    print(f"wrote {args.out}")
     if args.gif is not None:
         args.gif.parent.mkdir(parents=True, exist_ok=True)
         save_gif(clip.movie, clip.dt, args.gif)

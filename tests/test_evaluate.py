@@ -134,7 +134,7 @@ def test_filmstrip_command_with_a_fake_env(tmp_path: Path, monkeypatch: pytest.M
     config = {"legs": 1, "t_a": 50.0, "seed": 3, "env_config": {"control_hz": 50}}
     monkeypatch.setattr(evaluate, "_policy", lambda path: (fake_policy, config, dict(config["env_config"])))
     strip, gif = tmp_path / "strip.png", tmp_path / "jump.gif"
-    args = evaluate.FilmstripArgs(tmp_path / "ckpt.pt", out=strip, gif=gif, seconds=2.0, frames=4)
+    args = evaluate.FilmstripArgs((tmp_path / "ckpt.pt",), out=strip, gif=gif, seconds=2.0, frames=4)
     assert evaluate.run_filmstrip_command(args, make_env=make_env) == 0
     with Image.open(strip) as image:
         assert image.size == (4 * W + 3 * 4, H)
@@ -149,7 +149,42 @@ def test_filmstrip_command_with_a_fake_env(tmp_path: Path, monkeypatch: pytest.M
     with Image.open(strip) as image:
         assert image.size == (4 * W + 3 * 4, 2 * H + 4)
     with pytest.raises(UsageError, match="--views must be some of side, front"):
-        evaluate.run_filmstrip_command(evaluate.FilmstripArgs(tmp_path / "ckpt.pt", views=("top",)), make_env)
+        evaluate.run_filmstrip_command(evaluate.FilmstripArgs((tmp_path / "ckpt.pt",), views=("top",)), make_env)
+
+
+def test_filmstrip_stacks_one_strip_per_checkpoint(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Fig. 5: several checkpoints, one row each in the order given, each labelled with its torque limit."""
+    limits = {"a.pt": 50.0, "b.pt": 100.0, "c.pt": 150.0}
+    titles: list[str] = []
+
+    def policy(path: Path) -> tuple[object, dict[str, object], dict[str, object]]:
+        return fake_policy, {"legs": 1, "t_a": limits[path.name], "seed": 0}, {}
+
+    def record(env: object, act: object, **kwargs: object) -> evaluate.JumpClip:
+        titles.append(str(kwargs["title"]))
+        return real_record(env, act, **kwargs)
+
+    real_record = evaluate.record_jump
+    monkeypatch.setattr(evaluate, "_policy", policy)
+    monkeypatch.setattr(evaluate, "record_jump", record)
+    out = tmp_path / "fig5.png"
+    args = evaluate.FilmstripArgs(tuple(tmp_path / n for n in limits), out=out, seconds=2.0, frames=4)
+    assert evaluate.run_filmstrip_command(args, make_env=lambda **kw: FakeEnv(two_jumps())) == 0
+    assert titles == ["50 N·m", "100 N·m", "150 N·m"]
+    with Image.open(out) as image:
+        assert image.size == (4 * W + 3 * 4, 3 * H + 2 * 4)
+    with pytest.raises(UsageError, match="--gif takes one CHECKPOINT, got 3"):
+        evaluate.run_filmstrip_command(evaluate.FilmstripArgs(args.checkpoints, gif=tmp_path / "x.gif"), FakeEnv)
+    with pytest.raises(UsageError, match="at least one CHECKPOINT"):
+        evaluate.run_filmstrip_command(evaluate.FilmstripArgs(()), FakeEnv)
+
+
+def test_stack_strips_pads_narrow_strips() -> None:
+    wide, narrow = np.zeros((H, 3 * W, 3), dtype=np.uint8), np.ones((H, W, 3), dtype=np.uint8)
+    canvas = evaluate.stack_strips([wide, narrow], pad=2)
+    assert canvas.shape == (2 * H + 2, 3 * W, 3)
+    assert canvas[H + 2, 0].tolist() == [1, 1, 1] and canvas[H + 2, W].tolist() == [255] * 3
+    assert canvas[H, 0].tolist() == [255] * 3  # the gap between the strips
 
 
 def test_jump_tests_start_standing_whatever_the_training_start() -> None:
