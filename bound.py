@@ -182,22 +182,26 @@ def optimise(legs: int, torque_limit: float, env_config: dict[str, Any], seed: i
 
 
 def start_policy(checkpoint: str | Path, legs: int):
-    """The policy of a --start-from checkpoint, once it is known to be one of this robot (else UsageError)."""
+    """(policy, what it observes) of a --start-from checkpoint, once it is known to be one of this robot (else
+    UsageError): the settings of its training env that shape the observation (ranger_env.OBS_ARGS)."""
     import ppo_jump  # here: torch loads only for --start-from, not in every optimiser process
+    from ranger_env import OBS_ARGS
 
     act, cfg = ppo_jump.load_policy(Path(checkpoint))
     if cfg["legs"] != legs:
         raise UsageError(f"--start-from {checkpoint} is a policy of the {cfg['legs']}-legged robot, "
                          f"not of {legs} leg(s)")
-    return act
+    trained_in = resolve_run_config(cfg)["env_config"]
+    return act, {k: trained_in[k] for k in OBS_ARGS}
 
 
 def policy_actions(checkpoint: str | Path, legs: int, torque_limit: float, env_config: dict[str, Any]) -> np.ndarray:
-    """The actions a trained policy takes from reset seed 0 in this env, one per control step of the
-    window (clipped to the action space, as the env clips them; after a fall, its last action held)."""
+    """The actions a trained policy takes from reset seed 0 in this env (its physics; the observation as the
+    policy was trained to see it), one per control step of the window (clipped to the action space, as the env
+    clips them; after a fall, its last action held)."""
 
-    act = start_policy(checkpoint, legs)
-    env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **env_config)
+    act, observes = start_policy(checkpoint, legs)
+    env = RangerJumpEnv(legs=legs, torque_limit=torque_limit, **{**env_config, **observes})
     taken: list[np.ndarray] = []
 
     def recorded(obs: np.ndarray) -> np.ndarray:

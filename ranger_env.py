@@ -236,6 +236,9 @@ ROBOT_DEFAULTS = {1: _TUNED_REWARD, 2: {**_TUNED_REWARD, "p_fall": 1000.0}}
 # a curriculum switch (ppo_jump.py --switch-env-kwargs).
 REWARD_ARGS = ("k_h", "h_stimulus", "h_penalty", "v_max", "yaw_max", "spot_radius", "drift_max", "soft_gates",
                "k_a", "p_fall")
+# What the policy observes beyond the robot's state (eq. (2)'s frames and extras): a policy replays only in an
+# env that observes as its training env did, whatever the physics (bound.py --start-from).
+OBS_ARGS = ("normalize_torque_obs", "heading_frame", "theta_d_clip", "observe_spot")
 # What a switch may change: the reward, and how long an episode lasts (a task that tightens to jumping in
 # place for as long as a jump test).
 SWITCH_ARGS = (*REWARD_ARGS, "max_episode_seconds")

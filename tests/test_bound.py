@@ -60,7 +60,7 @@ def test_a_tiny_optimisation_improves_on_its_start_and_replays(tmp_path):
     assert (tmp_path / "strip.png").stat().st_size > 1000
 
 
-ONE_LEG_POLICY = ROOT / "results" / "grid" / "1leg_ta100_s1" / "checkpoints" / "ckpt_006000640.pt"  # a reference run
+ONE_LEG_POLICY = ROOT / "results" / "baselines" / "1leg_ta100_s1" / "checkpoints" / "ckpt_003002368.pt"  # a trained run
 
 
 def test_bad_input_is_one_line():
@@ -116,15 +116,15 @@ def test_more_restarts_add_to_the_file(tmp_path):
 
 
 def test_a_restart_from_a_policy_repeats_its_first_jump_and_improves_on_it(tmp_path):
-    import ppo_jump
 
     ckpt = ONE_LEG_POLICY
     cfg = bound.env_config_for(1, 100.0, "{}")
     actions = bound.policy_actions(ckpt, 1, 100.0, cfg)
-    env = RangerJumpEnv(legs=1, torque_limit=100.0, **cfg)
+    act, observes = bound.start_policy(ckpt, 1)
+    assert observes["observe_spot"] and not cfg["observe_spot"]  # trained seeing its start spot; the bound's env not
+    env = RangerJumpEnv(legs=1, torque_limit=100.0, **{**cfg, **observes})
     assert actions.shape == (bound.window_steps(env), 6) and np.abs(actions).max() <= 1.0
     # open-loop, its actions repeat the policy's closed-loop jump exactly: the simulation is deterministic
-    act, _ = ppo_jump.load_policy(ckpt)
     closed = jumptest.rollout(env, act, len(actions), 0)
     opened = jumptest.rollout(env, bound.SequenceJump(actions), len(actions), 0)
     env.close()
@@ -142,7 +142,7 @@ def test_a_restart_from_a_policy_repeats_its_first_jump_and_improves_on_it(tmp_p
     assert bound.evaluate_jump(data["actions"], 1, 100.0, data["env_config"])["apex"] == data["apex"]
     act, _, env_config = evaluate._policy(tmp_path / "bound_1leg_100.json")  # it films like a checkpoint
     assert jumptest.jump_test(act, 1, 100.0, 2.0, env_config)["max_jump_height"] >= data["apex"] - 1e-9
-    assert "(from grid/1leg_ta100_s1)" in "\n".join(bound.summary_lines(tmp_path))
+    assert "(from baselines/1leg_ta100_s1)" in "\n".join(bound.summary_lines(tmp_path))
     # a random restart added with --more keeps the policy's jump as the bound when it scores below it
     more = subprocess.run([sys.executable, str(ROOT / "bound.py"), "optimise", "--legs", "1", "--torque-limit", "100",
                            "--restarts", "1", "--max-evals", "12", "--popsize", "12", "--out-dir", str(tmp_path),

@@ -243,7 +243,7 @@ def test_the_report_pushes_and_delays_on_top_of_the_trained_robot() -> None:
 
 
 def test_held_inputs_are_those_that_hardly_varied_in_training(capsys: pytest.CaptureFixture[str]) -> None:
-    ckpt = ROOT / "results" / "grid" / "1leg_ta100_s1" / "checkpoints" / "ckpt_006000640.pt"
+    ckpt = ROOT / "results" / "baselines" / "1leg_ta100_s1" / "checkpoints" / "ckpt_003002368.pt"
     plain, _ = ppo_jump.load_policy(ckpt)
     none, held_none = evaluate.holding_inputs(ckpt, 1e-12)
     every, held_every = evaluate.holding_inputs(ckpt, 1e9)
