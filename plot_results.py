@@ -49,7 +49,7 @@ import shlex
 import signal
 import sys
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Annotated, Any, Literal, NamedTuple
 
@@ -173,6 +173,25 @@ class Run:
     @property
     def experiment(self) -> Experiment:
         return Experiment(self.legs, self.t_e, self.t_a, self.curriculum_steps)
+
+
+def scheduled_tests(run: Run) -> np.ndarray:
+    """Which of a run's eval rows are its scheduled jump tests (a bool per row): the one at step 0, the first
+    checkpoint past each multiple of --save-every (within one PPO batch of it) and the final one. The others are
+    the tests a run makes when it is stopped, at whatever step that happened: they differ from seed to seed
+    with the work sessions, not with the learning. A config without save_every or batch_size: every row."""
+    steps = column(run.eval, "global_step")
+    every, batch = run.config.get("save_every"), run.config.get("batch_size")
+    if not every or not batch:
+        return np.ones(len(steps), dtype=bool)
+    total = run.config.get("total_timesteps") or math.inf
+    return (steps == 0) | (steps % every < batch) | (steps >= total)
+
+
+def on_schedule(run: Run) -> Run:
+    """The run with its scheduled jump tests only (scheduled_tests)."""
+    keep = scheduled_tests(run)
+    return replace(run, eval={name: values[keep] for name, values in run.eval.items()})
 
 
 # config.json keys that do not change what a run learns (or that `Run` holds already): runs that
@@ -797,6 +816,9 @@ class PlotArgs:
     """also read the runs in folders named archive, exploration, probes, bounds or baselines below FOLDER, which are
     skipped by default (superseded runs and searches, not the reference runs in results/grid); a FOLDER
     that is itself one of them is read whole anyway"""
+    stop_tests: bool = False
+    """also draw the jump tests a run made when it was stopped (to resume later), off its --save-every schedule;
+    by default the curves have the scheduled tests only, at the same steps for every seed"""
 
 
 def plot_folder(args: PlotArgs) -> int:
@@ -812,7 +834,7 @@ def plot_folder(args: PlotArgs) -> int:
     runs = load_runs(root, skip=out_dir, exclude=skipped_folders(root, args.exclude, args.include_archived))
     if not runs:
         raise InputError(f"nothing to plot: no run folders (with a readable {CONFIG_FILE}) in {root}")
-    groups = group_runs(runs)
+    groups = group_runs(runs if args.stop_tests else [on_schedule(r) for r in runs])
     bound_files = read_bound_files(root / BOUNDS_FOLDER)
     bounds = bounds_of(bound_files)
     written: list[Path] = []

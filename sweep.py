@@ -20,7 +20,8 @@ requeued job resumes the run. A job that Slurm stops and requeues with SIGTERM (
 preemption in REQUEUE mode) resumes the same way. `status` prints the grid: steps done, last jump
 test, robustness report, state. `summary` aggregates the finished runs per experiment (mean +- std over
 seeds of the final and best jump-test height, falls, robustness, wall time), how many steps each run
-took to reach 90 % of its final jump height, and a verdict on each of the paper's claims.
+took to reach 90 % of its final jump height (its scheduled jump tests only, not those made where a run was
+stopped to resume later), and a verdict on each of the paper's claims.
 """
 
 from __future__ import annotations
@@ -711,14 +712,14 @@ class RunResult:
     finished: bool
     steps: int
     final: float  # jump height of the last jump test (the final checkpoint, at T_A) [m]
-    best: float  # highest jump height of any jump test of the run [m]
+    best: float  # highest jump height of the run's scheduled jump tests (plot_results.scheduled_tests) [m]
     fell: bool  # in the last jump test
     stable: bool | None  # the last jump test is a stable jump in place (None: not logged)
     robust: str  # "passes", "fails", "no jump to test", "not tested"
     minutes: float  # training wall time
     no_fall: dict[str, tuple[int, int]]  # perturbation condition -> (tests without a fall, tests), current report
     setup: tuple[int, int] = (0, 0)  # (total steps, staged_steps) of config.json
-    to_90: int | None = None  # steps to the first jump test at 90 % of the final one's height (steps_to_fraction)
+    to_90: int | None = None  # steps to the first scheduled jump test at 90 % of the final one's (steps_to_fraction)
     commits: tuple[str, ...] = ()  # the git commits that trained it: the start's, then each resume's
 
     @property
@@ -800,13 +801,15 @@ def read_results(out_dir: Path) -> dict[str, list[RunResult]]:
         robust = plot_results.robustness_text(run.folder).split(" (")[0]
         if robust != "not tested" and not robustness_is_current(run.folder):
             robust = "not tested"  # a report of an earlier checkpoint
-        heights = plot_results.column(ev, "max_jump_height")
+        scheduled = plot_results.on_schedule(run).eval  # the tests at the same steps for every seed
+        heights = plot_results.column(scheduled, "max_jump_height")
         by_experiment.setdefault(experiment, []).append(RunResult(
             run.folder.name, int(seed), bool(total) and is_finished(run.folder, total), done, last["max_jump_height"],
-            float(np.nanmax(heights)), last["fell"] > 0, stable, robust,
+            float(np.nanmax(heights)) if len(heights) else last["max_jump_height"], last["fell"] > 0, stable, robust,
             plot_results.training_seconds(run.train) / 60, perturbed_no_falls(run.folder),
             (total, staged_steps(run.config)),
-            steps_to_fraction(plot_results.column(ev, "global_step"), heights), run_commits(run.config)))  # fmt: skip
+            steps_to_fraction(plot_results.column(scheduled, "global_step"), heights),
+            run_commits(run.config)))  # fmt: skip
     return {e: sorted(by_experiment[e], key=lambda r: r.seed) for e in EXPERIMENTS if e in by_experiment}
 
 
@@ -944,8 +947,9 @@ def summary_markdown(out_dir: Path) -> str:
             + f"{mean_std([r.minutes for r in done], ' min', '.0f')} | "
             f"{plot_results.PAPER_RESULTS.get((legs, t_e, t_a), '-')} |"
         )
-    lines += ["", "| experiment | steps (stage 1 included) to the first jump test at 90 % of the final one's height, "
-              "per finished seed | mean | the paper (Sect. 5) |", "| --- | --- | --- | --- |"]  # fmt: skip
+    lines += ["", "| experiment | steps (stage 1 included) to the first scheduled jump test at 90 % of the "
+              "final one's height, per finished seed | mean | the paper (Sect. 5) |",
+              "| --- | --- | --- | --- |"]  # fmt: skip
     for e, rs in results.items():
         reached = [(r.seed, r.to_90) for r in rs if r.finished]
         per_seed = ", ".join(f"s{seed}: " + ("-" if n is None else f"{n / 1e6:.2f}M") for seed, n in reached)

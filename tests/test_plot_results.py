@@ -709,3 +709,34 @@ def test_the_footer_names_up_to_four_commits_and_counts_more(tmp_path: Path) -> 
         fig, _ = pr.new_figure((400, 300), 100)
         pr.add_footer(fig, runs[:n])
         assert fig.texts[-1].get_text() == expected
+
+
+# The steps of a 30M run's jump tests that was stopped and resumed at 3.46M, 4.78M and 11.35M: the tests at
+# 5.0M and 10.0M are the first checkpoints past each 5M (PPO batches of 4,096 steps), 30.0M is the final one.
+STOPPED_STEPS = [0, 3_461_120, 4_780_032, 5_001_216, 10_002_432, 11_354_112, 30_003_200]
+
+
+def test_scheduled_tests_leave_out_those_made_where_a_run_was_stopped() -> None:
+    ev = {"global_step": np.array(STOPPED_STEPS, dtype=float), "max_jump_height": np.arange(7.0)}
+    config = {"legs": 1, "t_a": 50.0, "save_every": 5 * M, "batch_size": 4096, "total_timesteps": 30 * M}
+    run = pr.Run(Path("r"), 1, 50.0, None, 0, 1, "r", "abc", {}, ev, config=config)
+    assert pr.scheduled_tests(run).tolist() == [True, False, False, True, True, False, True]
+    assert pr.on_schedule(run).eval["max_jump_height"].tolist() == [0.0, 3.0, 4.0, 6.0]
+    assert run.eval["max_jump_height"].tolist() == list(range(7))  # the run itself is left as it was
+    old = pr.Run(Path("r"), 1, 50.0, None, 0, 1, "r", "abc", {}, ev, config={"legs": 1, "t_a": 50.0})
+    assert pr.scheduled_tests(old).all()  # a config without the schedule: every test counts
+
+
+def test_the_figure_draws_the_scheduled_tests_unless_asked(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    folder = write_run(tmp_path / "runs" / "r_s1", t_a=100.0)
+    config = json.loads((folder / "config.json").read_text())
+    (folder / "config.json").write_text(json.dumps({**config, "save_every": 5 * M, "batch_size": 4096}))
+    rows = [{"global_step": s, "stage": 1, "torque_limit": 100.0, "max_jump_height": 0.1 * i,
+             "max_foot_clearance": 0.0, "airtime": 0.0, "num_jumps": 0, "fell": 0, "checkpoint": ""}
+            for i, s in enumerate(STOPPED_STEPS)]  # fmt: skip
+    write_csv(folder / "eval.csv", EVAL_HEADER, rows)
+    drawn: list[list[float]] = []
+    monkeypatch.setattr(pr, "aggregate_seeds", lambda curves, band: drawn.append(list(curves[0][0])))
+    for flags in ([], ["--stop-tests"]):
+        run_main([str(tmp_path / "runs"), "--no-training-figures", "--out", str(tmp_path / "figs"), *flags])
+    assert drawn == [[0, 5_001_216, 10_002_432, 30_003_200], STOPPED_STEPS]

@@ -424,3 +424,22 @@ def check_the_grid_through_stops(env, tmp_path, jobs, grid_args) -> None:
     # run again: everything is finished, nothing is submitted
     out = run_sweep("launch", *grid_args, env=env)
     assert out.returncode == 0 and "nothing to run" in out.stdout, out.stdout
+
+
+def test_sample_efficiency_and_best_count_the_scheduled_tests_only(tmp_path):
+    """A test made where a run was stopped (to resume later) falls at a step that differs from seed to seed with
+    the work sessions: the summary leaves it out. Here a stop test at 3.46M already reaches 90 % of the final."""
+    run = tmp_path / "1leg_ta50_s1"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "ckpt_030003200.pt").write_bytes(b"")
+    config = {"legs": 1, "t_a": 50.0, "total_timesteps": 30_000_000, "save_every": 5_000_000, "batch_size": 4096,
+              "seed": 1, "git_commit": "abc"}  # fmt: skip
+    (run / "config.json").write_text(json.dumps(config))
+    rows = [(0, 0.0), (3_461_120, 0.46), (5_001_216, 0.40), (10_002_432, 0.47), (11_354_112, 0.6),
+            (30_003_200, 0.5)]  # fmt: skip
+    (run / "eval.csv").write_text("global_step,max_jump_height,fell,checkpoint\n" + "".join(
+        f"{s},{h},0,ckpt_{s:09d}.pt\n" for s, h in rows))  # fmt: skip
+    result = sweep.read_results(tmp_path)["1leg_ta50"][0]
+    assert result.finished and result.final == 0.5
+    assert result.to_90 == 10_002_432  # not the stop test at 3.46M
+    assert result.best == 0.5  # not the stop test at 11.35M
