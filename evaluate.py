@@ -567,6 +567,14 @@ class FilmstripArgs:
     """camera views, one row of the strip each: side, front; None: side for one leg, side and front for two"""
 
 
+def strip_title(config: dict[str, Any], tested_at: float | None) -> str:
+    """What tells one run's strip from the others': its torque limit(s), "100 -> 50 N·m" for a curriculum run,
+    and the test's limit where --torque-limit set one."""
+    t_a, t_e = float(config["t_a"]), config.get("t_e")
+    title = f"{float(t_e):g} -> {t_a:g} N·m" if t_e is not None and float(t_e) != t_a else f"{t_a:g} N·m"
+    return title if tested_at is None else f"{title}, tested at {tested_at:g}"
+
+
 def run_filmstrip_command(args: FilmstripArgs, make_env=RangerJumpEnv) -> int:
     from PIL import Image
 
@@ -584,14 +592,14 @@ def run_filmstrip_command(args: FilmstripArgs, make_env=RangerJumpEnv) -> int:
     if args.seed is not None and args.seed < 0:
         raise UsageError(f"--seed must be >= 0 (or left out: the run's seed), got {args.seed}")
     strips = []
-    for checkpoint in args.checkpoints:
-        act, config, env_config = _policy(checkpoint)
+    policies = [_policy(checkpoint) for checkpoint in args.checkpoints]  # a wrong file fails before any render
+    for checkpoint, (act, config, env_config) in zip(args.checkpoints, policies, strict=True):
         run_views = views if views is not None else (("side", "front") if int(config["legs"]) == 2 else ("side",))
         torque_limit = args.torque_limit if args.torque_limit is not None else float(config["t_a"])
         env = make_env(legs=int(config["legs"]), torque_limit=torque_limit, render_mode="rgb_array",
                        **{**env_config, **standing_start(env_config), "max_episode_seconds": args.seconds})  # fmt: skip
         seed = args.seed if args.seed is not None else int(config.get("seed") or 0)
-        title = f"{torque_limit:g} N·m" if len(args.checkpoints) > 1 else ""
+        title = "" if len(args.checkpoints) == 1 else strip_title(config, args.torque_limit)
         try:
             clip = record_jump(env, act, seconds=args.seconds, frames=args.frames, margin_s=args.margin, seed=seed,
                                movie=args.gif is not None, views=run_views, title=title)  # fmt: skip

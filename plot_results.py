@@ -177,7 +177,8 @@ class Run:
 
 def scheduled_tests(run: Run) -> np.ndarray:
     """Which of a run's eval rows are its scheduled jump tests (a bool per row): the one at step 0, the first
-    checkpoint past each multiple of --save-every (within one PPO batch of it) and the final one. The others are
+    checkpoint past each multiple of --save-every (within one PPO batch of it), the final one (and the final one
+    of a run before it was extended to more steps). The others are
     the tests a run makes when it is stopped, at whatever step that happened: they differ from seed to seed
     with the work sessions, not with the learning. A config without save_every or batch_size: every row."""
     steps = column(run.eval, "global_step")
@@ -185,7 +186,11 @@ def scheduled_tests(run: Run) -> np.ndarray:
     if not every or not batch:
         return np.ones(len(steps), dtype=bool)
     total = run.config.get("total_timesteps") or math.inf
-    return (steps == 0) | (steps % every < batch) | (steps >= total)
+    scheduled = (steps == 0) | (steps % every < batch) | (steps >= total)
+    for old in run.config.get("extended", []):  # {"from": the old total, "to": the new}: the old final test too
+        if isinstance(old, dict) and isinstance(old.get("from"), int):
+            scheduled |= (steps >= old["from"]) & (steps < old["from"] + batch)
+    return scheduled
 
 
 def on_schedule(run: Run) -> Run:
@@ -982,10 +987,11 @@ def run_table(runs: Sequence[Run], root: Path) -> str:
         n_eval = table_length(run.eval)
         last = jump_test_text(run.eval, n_eval - 1) if n_eval else "-"
         best = "-"
-        heights = column(run.eval, "max_jump_height") if n_eval else np.array([])
+        scheduled = on_schedule(run).eval  # as Fig. 6 and sweep.py summary: not the tests made where it stopped
+        heights = column(scheduled, "max_jump_height") if n_eval else np.array([])
         if np.isfinite(heights).any():
             i = int(np.nanargmax(heights))
-            best = f"{heights[i]:.2f} m ({column(run.eval, 'global_step')[i] / 1e6:.2f}M)"
+            best = f"{heights[i]:.2f} m ({column(scheduled, 'global_step')[i] / 1e6:.2f}M)"
         elif n_eval:
             best = "values missing"
         paper = PAPER_RESULTS.get((run.legs, run.t_e, run.t_a), "-")

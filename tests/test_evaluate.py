@@ -175,6 +175,8 @@ def test_filmstrip_stacks_one_strip_per_checkpoint(tmp_path: Path, monkeypatch: 
         assert image.size == (4 * W + 3 * 4, 3 * H + 2 * 4)
     with pytest.raises(UsageError, match="--gif takes one CHECKPOINT, got 3"):
         evaluate.run_filmstrip_command(evaluate.FilmstripArgs(args.checkpoints, gif=tmp_path / "x.gif"), FakeEnv)
+    assert evaluate.strip_title({"t_a": 50.0, "t_e": 100.0}, None) == "100 -> 50 N·m"  # a curriculum run
+    assert evaluate.strip_title({"t_a": 50.0, "t_e": None}, 80.0) == "50 N·m, tested at 80"
     with pytest.raises(UsageError, match="at least one CHECKPOINT"):
         evaluate.run_filmstrip_command(evaluate.FilmstripArgs(()), FakeEnv)
 

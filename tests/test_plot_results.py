@@ -723,6 +723,9 @@ def test_scheduled_tests_leave_out_those_made_where_a_run_was_stopped() -> None:
     assert pr.scheduled_tests(run).tolist() == [True, False, False, True, True, False, True]
     assert pr.on_schedule(run).eval["max_jump_height"].tolist() == [0.0, 3.0, 4.0, 6.0]
     assert run.eval["max_jump_height"].tolist() == list(range(7))  # the run itself is left as it was
+    extended = pr.Run(Path("r"), 1, 50.0, None, 0, 1, "r", "abc", {}, ev,
+                      config={**config, "extended": [{"from": 11_352_000, "to": 30 * M}]})  # fmt: skip
+    assert pr.scheduled_tests(extended).tolist() == [True, False, False, True, True, True, True]  # its old final test
     old = pr.Run(Path("r"), 1, 50.0, None, 0, 1, "r", "abc", {}, ev, config={"legs": 1, "t_a": 50.0})
     assert pr.scheduled_tests(old).all()  # a config without the schedule: every test counts
 
