@@ -178,9 +178,9 @@ class Run:
 def scheduled_tests(run: Run) -> np.ndarray:
     """Which of a run's eval rows are its scheduled jump tests (a bool per row): the one at step 0, the first
     checkpoint past each multiple of --save-every (within one PPO batch of it), the final one (and the final one
-    of a run before it was extended to more steps). The others are
-    the tests a run makes when it is stopped, at whatever step that happened: they differ from seed to seed
-    with the work sessions, not with the learning. A config without save_every or batch_size: every row."""
+    of a run before it was extended to more steps). The others are the tests a run makes when it is stopped, at
+    whatever step that happened: they differ from seed to seed with the work sessions, not with the learning.
+    A config without save_every or batch_size: every row."""
     steps = column(run.eval, "global_step")
     every, batch = run.config.get("save_every"), run.config.get("batch_size")
     if not every or not batch:
