@@ -4,6 +4,7 @@
     python evaluate.py jump-test CKPT --seeds 10 --env-kwargs '{"physics_hz": 3000}'  # ... in another world
     python evaluate.py jump-test CKPT --seeds 10 --start-yaw 180   # ... started turned away from d (two legs)
     python evaluate.py robustness CKPT       # finer solves and perturbed worlds, into the run folder
+    python evaluate.py solves RUN_FOLDER     # the finer solves at every scheduled checkpoint of a run
     python evaluate.py filmstrip CKPT --out strip.png [--gif jump.gif]        # Fig. 5/7-style snapshots
     python evaluate.py filmstrip CKPT1 CKPT2 CKPT3 --out fig5.png            # one strip each, stacked (Fig. 5)
     python evaluate.py switch CKPT --to 50   # what a curriculum switch does to the policy's torque inputs
@@ -49,6 +50,7 @@ from jumptest import (
     jump_test,
     jump_test_env,
     jumps_stably,
+    rises,
     rollout,
     save_gif,
     standing_start,
@@ -65,6 +67,7 @@ EXTRA_LATENCY = 0.010  # [s] added to the run's own action_delay (at most one co
 # The conditions that disturb the robot rather than its solve or its build (summarised per experiment by sweep.py).
 PUSH_CONDITIONS = tuple(f"pushes {j:g} N·s every {PUSH_INTERVAL:g} s" for j in PUSH_IMPULSES)
 LATENCY_CONDITION = f"latency +{1000 * EXTRA_LATENCY:g} ms"
+REFERENCE_SOLVE = "reference solve (4 kHz, 100 iterations)"
 PERTURBATIONS = (*PUSH_CONDITIONS, LATENCY_CONDITION)
 
 
@@ -81,7 +84,7 @@ def conditions(env_config: dict[str, Any]) -> dict[str, dict[str, Any]]:
         "nominal": {},
         "2x physics rate": {"physics_hz": 2 * env_config["physics_hz"]},
         "5x solver iterations": {"solver_iterations": 5 * env_config["solver_iterations"]},
-        "reference solve (4 kHz, 100 iterations)": {"physics_hz": 4000, "solver_iterations": 100},
+        REFERENCE_SOLVE: {"physics_hz": 4000, "solver_iterations": 100},
         "friction 0.7": {"friction": 0.7},
         "friction 1.3": {"friction": 1.3},
         "masses -10 %": {"mass_scale": 0.9 * env_config["mass_scale"]},
@@ -121,17 +124,15 @@ def _progress(done: int, total: int) -> None:
         print(f"{done}/{total} jump tests", flush=True, file=sys.stderr)
 
 
-def rises(test: dict[str, float]) -> bool:
-    """A jump test that jumps: a flight, and the pelvis above its standing height (a robot that shuffles its
-    feet off the ground from a crouch has flights, and rises 0 m)."""
-    return test["num_jumps"] > 0 and test["max_jump_height"] > 0
-
-
-def robustness(checkpoint: str | Path, seeds: int = 5, seconds: float = 30.0, jobs: int = 1) -> dict[str, Any]:
-    """Jump tests of `checkpoint` under every condition from reset seeds 0 .. seeds-1."""
+def robustness(checkpoint: str | Path, seeds: int = 5, seconds: float = 30.0, jobs: int = 1,
+               only: Sequence[str] | None = None) -> dict[str, Any]:  # fmt: skip
+    """Jump tests of `checkpoint` under every condition (or the ones named in `only`, which must hold the
+    nominal one and `FINER_SOLVES`) from reset seeds 0 .. seeds-1."""
     _, cfg = ppo_jump.load_policy(checkpoint)
     env_config = resolve_run_config(cfg)["env_config"]
     conds = conditions(env_config)
+    if only is not None:
+        conds = {name: conds[name] for name in only}
     work = [(str(checkpoint), name, o, seed, seconds) for name, o in conds.items() for seed in range(seeds)]
     start = time.time()
     results: dict[str, dict[int, dict[str, float]]] = {name: {} for name in conds}
@@ -179,6 +180,12 @@ def _span(xs: list[float], fmt: str) -> str:
     return format(lo, fmt) if format(lo, fmt) == format(hi, fmt) else f"{format(lo, fmt)} to {format(hi, fmt)}"
 
 
+def verdict_text(report: dict[str, Any]) -> str:
+    if not any(rises(t) for t in report["conditions"]["nominal"]["tests"]):
+        return "nothing to test: no jump (a flight that rises) in the nominal tests, so it does not pass"
+    return "passes" if report["passes"] else "does not pass"
+
+
 def report_markdown(report: dict[str, Any], command: str, commit: str) -> str:
     nominal = [t["max_jump_height"] for t in report["conditions"]["nominal"]["tests"]]
     lines = [
@@ -202,9 +209,7 @@ def report_markdown(report: dict[str, Any], command: str, commit: str) -> str:
             f"{_span([t['num_jumps'] for t in tests], 'd')} | {sum(t['fell'] for t in tests)} of {len(tests)} | "
             + " | ".join(_span([t.get(k, math.nan) for t in tests], fmt) for k, fmt in STABILITY_FORMATS) + " |"
         )
-    verdict = "passes" if report["passes"] else "does not pass"
-    if not any(rises(t) for t in report["conditions"]["nominal"]["tests"]):
-        verdict = "nothing to test: no jump (a flight that rises) in the nominal tests, so it does not pass"
+    verdict = verdict_text(report)
     lines += [
         "",
         f"**Finer solves: {verdict}** (no fall from any seed, and max jump height within "
@@ -214,6 +219,12 @@ def report_markdown(report: dict[str, Any], command: str, commit: str) -> str:
         "",
     ]  # fmt: skip
     return "\n".join(lines)
+
+
+def write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text + "\n")
+    tmp.replace(path)
 
 
 def write_report(checkpoint: str | Path, seeds: int = 5, seconds: float = 30.0, jobs: int = 1,
@@ -226,14 +237,86 @@ def write_report(checkpoint: str | Path, seeds: int = 5, seconds: float = 30.0, 
     command = "python " + shlex.join(sys.argv)
     commit = git_commit()
     as_json = json.dumps({**report, "command": command, "git_commit": commit}, indent=2)
-    for suffix, text in ((".md", report_markdown(report, command, commit)), (".json", as_json)):
-        path = out / f"robustness{suffix}"
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(text + "\n")
-        tmp.replace(path)
+    write_atomic(out / "robustness.md", report_markdown(report, command, commit))
+    write_atomic(out / "robustness.json", as_json)
     print(report_markdown(report, command, commit))
     print(f"wrote {out / 'robustness.md'} and robustness.json")
     return out / "robustness.md"
+
+
+# ============================================================================ finer solves over training
+SOLVE_CONDITIONS = ("nominal", *FINER_SOLVES, REFERENCE_SOLVE)
+
+
+def scheduled_checkpoints(run_folder: Path) -> list[Path]:
+    """The checkpoints of a run's scheduled jump tests after step 0 (one every --save-every, and the final one,
+    as `plot_results.scheduled_tests` picks them), in step order; those no longer on disk are left out."""
+    from plot_results import column, load_run, scheduled_tests  # matplotlib: only for this command
+
+    run = load_run(run_folder)
+    steps = column(run.eval, "global_step")[scheduled_tests(run)]
+    paths = [run_folder / "checkpoints" / f"ckpt_{int(step):09d}.pt" for step in steps if step > 0]
+    return [path for path in paths if path.is_file()]
+
+
+def solves_markdown(run_folder: Path, reports: Sequence[dict[str, Any]], command: str, commit: str,
+                    wall_seconds: float) -> str:  # fmt: skip
+    """One row per checkpoint: the max jump height from each reset seed (lowest to highest) and how many fell,
+    per solve, and the robustness report's verdict on its finer solves."""
+    first = reports[0]
+    lines = [
+        f"# Finer solves over training: `{run_folder}`",
+        "",
+        f"Each scheduled checkpoint's jump test of {first['seconds']:g} s at {first['torque_limit']:g} N·m from "
+        f"reset seeds {first['seeds'][0]}-{first['seeds'][-1]}, at the solve it was trained with (nominal), at "
+        "finer solves and at the reference solve. A checkpoint passes as in the robustness report: no replay "
+        f"falls at the nominal solve or at {' or '.join(FINER_SOLVES)}, each of those reaches within "
+        f"{100 * SOLVE_TOLERANCE:.0f} % of the nominal max jump height from its seed, and one nominal replay "
+        "jumps. The reference solve is reported, not required.",
+        f"Command: `{command}`; commit {commit}; wall time {wall_seconds:.0f} s.",
+        "",
+        "| step | " + " | ".join(SOLVE_CONDITIONS) + " | finer solves |",
+        "| --- | " + "--- | " * len(SOLVE_CONDITIONS) + "--- |",
+    ]
+    for report in reports:
+        conds = report["conditions"]
+        nominal = [t["max_jump_height"] for t in conds["nominal"]["tests"]]
+        cells = []
+        for name in SOLVE_CONDITIONS:
+            tests = conds[name]["tests"]
+            heights = [t["max_jump_height"] for t in tests]
+            rel = [100 * (h / n - 1) for h, n in zip(heights, nominal) if n > 0]
+            vs = f" ({_span(rel, '+.1f')} %)" if name != "nominal" and rel else ""
+            cells.append(f"{_span(heights, '.3f')} m{vs}, {sum(t['fell'] for t in tests)} of {len(tests)} fell")
+        step = int(Path(report["checkpoint"]).stem.split("_")[1])
+        lines.append(f"| {step:,} | " + " | ".join(cells) + f" | {verdict_text(report)} |")
+    return "\n".join(lines + [""])
+
+
+def write_solves(run_folder: Path, seeds: int = 5, seconds: float = 30.0, jobs: int = 1) -> Path:
+    """The finer-solve part of the robustness report for every scheduled checkpoint of a run, into its folder
+    (solves.md, solves.json): does the jump hold at finer solves as training goes on?"""
+    import shlex
+
+    checkpoints = scheduled_checkpoints(run_folder)
+    if not checkpoints:
+        raise UsageError(f"no checkpoints of scheduled jump tests in {run_folder / 'checkpoints'} "
+                         "(a packed run keeps its final checkpoint only if any)")  # fmt: skip
+    start = time.time()
+    reports = []
+    for k, checkpoint in enumerate(checkpoints, 1):
+        print(f"checkpoint {k} of {len(checkpoints)}: {checkpoint.name}", file=sys.stderr, flush=True)
+        reports.append(robustness(checkpoint, seeds, seconds, jobs, only=SOLVE_CONDITIONS))
+    wall = time.time() - start
+    command, commit = "python " + shlex.join(sys.argv), git_commit()
+    text = solves_markdown(run_folder, reports, command, commit, wall)
+    as_json = {"run_folder": str(run_folder), "command": command, "git_commit": commit,
+               "wall_seconds": round(wall, 1), "checkpoints": reports}  # fmt: skip
+    write_atomic(run_folder / "solves.md", text)
+    write_atomic(run_folder / "solves.json", json.dumps(as_json, indent=2))
+    print(text)
+    print(f"wrote {run_folder / 'solves.md'} and solves.json")
+    return run_folder / "solves.md"
 
 
 # ============================================================================ filmstrip and GIF (Fig. 5, 7)
@@ -524,12 +607,39 @@ class RobustnessArgs:
     """processes to run the tests in"""
 
 
-def run_robustness_command(args: RobustnessArgs) -> int:
+def _check_replays(args: RobustnessArgs | SolvesArgs) -> None:
     _check_seconds(args.seconds)
     if args.seeds < 1 or args.jobs < 1:
         raise UsageError(f"--seeds and --jobs must be >= 1, got {args.seeds} and {args.jobs}")
+
+
+def run_robustness_command(args: RobustnessArgs) -> int:
+    _check_replays(args)
     _policy(args.checkpoint)
     write_report(args.checkpoint, args.seeds, args.seconds, args.jobs)
+    return 0
+
+
+@dataclass
+class SolvesArgs:
+    """Does a jump hold at finer solves as training goes on? The robustness report's finer solves (and the
+    reference solve) for every scheduled checkpoint of a run, written into its folder (solves.md, .json)."""
+
+    run_folder: Annotated[Path, tyro.conf.Positional, tyro.conf.arg(metavar="RUN_FOLDER")]
+    """a run folder written by ppo_jump.py (config.json, eval.csv, checkpoints/)"""
+    seeds: int = 5
+    """reset seeds 0 .. N-1 per checkpoint and solve"""
+    seconds: float = 30.0
+    """length of each jump test [s]"""
+    jobs: int = 1
+    """processes to run the tests in"""
+
+
+def run_solves_command(args: SolvesArgs) -> int:
+    _check_replays(args)
+    if not (args.run_folder / "config.json").is_file():
+        raise UsageError(f"{args.run_folder} is not a run folder (no config.json in it)")
+    write_solves(args.run_folder, args.seeds, args.seconds, args.jobs)
     return 0
 
 
@@ -721,6 +831,7 @@ def run_trace_command(args: TraceArgs) -> int:
 COMMANDS = {
     "jump-test": (JumpTestArgs, run_jump_test_command),
     "robustness": (RobustnessArgs, run_robustness_command),
+    "solves": (SolvesArgs, run_solves_command),
     "filmstrip": (FilmstripArgs, run_filmstrip_command),
     "switch": (SwitchArgs, run_switch_command),
     "trace": (TraceArgs, run_trace_command),

@@ -147,6 +147,12 @@ def standing_start(env_kwargs: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in TEST_START.items() if k in env_kwargs}
 
 
+def rises(test: dict[str, float]) -> bool:
+    """A jump test that jumps: a flight, and the pelvis above its standing height (a robot that shuffles its
+    feet off the ground from a crouch has flights, and rises 0 m)."""
+    return test["num_jumps"] > 0 and test["max_jump_height"] > 0
+
+
 def jump_test_env(legs: int, t_a: float, seconds: float, env_kwargs: dict[str, Any], render_mode: str | None = None,
                   make_env=RangerJumpEnv, start_yaw: float = 0.0, overrides: dict[str, Any] | None = None) -> Any:
     """The env of a jump test: the run's settings (`env_kwargs`) at T_A, started standing (facing d, or with

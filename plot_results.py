@@ -918,9 +918,9 @@ def robustness_text(folder: Path) -> str:
         verdict = "passes" if report["passes"] else "fails"
         checkpoint = Path(report["checkpoint"]).name
         nominal = report.get("conditions", {}).get("nominal", {}).get("tests")
-        import evaluate  # its definition of a test that jumps (the env loads only when a test runs)
+        from jumptest import rises  # the definition of a test that jumps
 
-        if nominal and not any(evaluate.rises(t) for t in nominal):
+        if nominal and not any(rises(t) for t in nominal):
             verdict = "no jump to test"  # it stands still, or shuffles its feet; say what it is
     except (OSError, ValueError, KeyError, TypeError):
         return "unreadable report"

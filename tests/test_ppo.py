@@ -784,6 +784,33 @@ def test_robustness_report_is_written_into_the_run_folder(tmp_path):
     assert report["passes"] is False and "does not pass" in path.read_text()
 
 
+def test_solves_replays_the_scheduled_checkpoints_only(tmp_path):
+    run_dir = ppo_jump.train(tiny_args(tmp_path, total_timesteps=2048, save_every=1024))  # batch 512
+    ckpts = run_dir / "checkpoints"
+    # a stop test at 1536 (off the 1024-step schedule), with its checkpoint: not a row of the table
+    (ckpts / "ckpt_000001536.pt").write_bytes((ckpts / "ckpt_000001024.pt").read_bytes())
+    with open(run_dir / "eval.csv") as f:
+        last = f.read().splitlines()[-1].split(",")
+    with open(run_dir / "eval.csv", "a") as f:
+        f.write(",".join(["1536", *last[1:-1], "ckpt_000001536.pt"]) + "\n")
+    assert [p.name for p in evaluate.scheduled_checkpoints(run_dir)] == ["ckpt_000001024.pt", "ckpt_000002048.pt"]
+    path = evaluate.write_solves(run_dir, seeds=2, seconds=0.4)
+    report = json.loads((run_dir / "solves.json").read_text())
+    assert [Path(r["checkpoint"]).name for r in report["checkpoints"]] == ["ckpt_000001024.pt", "ckpt_000002048.pt"]
+    for r in report["checkpoints"]:
+        assert list(r["conditions"]) == list(evaluate.SOLVE_CONDITIONS)
+        assert all(len(c["tests"]) == 2 for c in r["conditions"].values())
+        assert r["passes"] is False  # an untrained policy makes no jump
+    rows = [line.split(" | ") for line in path.read_text().splitlines() if line.startswith("| ") and "fell" in line]
+    assert [row[0] for row in rows] == ["| 1,024", "| 2,048"] and all(len(row) == 6 for row in rows)
+    (ckpts / "ckpt_000001024.pt").unlink()  # a checkpoint no longer on disk is left out
+    assert [p.name for p in evaluate.scheduled_checkpoints(run_dir)] == ["ckpt_000002048.pt"]
+    for p in ckpts.glob("*.pt"):
+        p.unlink()
+    with pytest.raises(UsageError, match="no checkpoints of scheduled jump tests"):
+        evaluate.write_solves(run_dir)
+
+
 def test_resume_may_change_the_switch_reward_only_while_the_switch_is_ahead(tmp_path):
     args = dict(legs=2, t_e=100.0, curriculum_steps=512, total_timesteps=1024, save_every=512)
     run_dir = ppo_jump.train(tiny_args(tmp_path, **args))  # reward switch at 768
