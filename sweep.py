@@ -721,6 +721,7 @@ class RunResult:
     setup: tuple[int, int] = (0, 0)  # (total steps, staged_steps) of config.json
     to_90: int | None = None  # steps to the first scheduled jump test at 90 % of the final one's (steps_to_fraction)
     commits: tuple[str, ...] = ()  # the git commits that trained it: the start's, then each resume's
+    solves: tuple[tuple[int, bool], ...] = ()  # (step, passes) per checkpoint of solves.json (evaluate.py solves)
 
     @property
     def jumps_stably(self) -> bool | None:
@@ -745,6 +746,28 @@ def perturbed_no_falls(run_dir: Path) -> dict[str, tuple[int, int]]:
                 for name, c in report["conditions"].items() if name in evaluate.PERTURBATIONS}  # fmt: skip
     except (OSError, ValueError, KeyError, TypeError):
         return {}
+
+
+def solves_over_training(run_dir: Path) -> tuple[tuple[int, bool], ...]:
+    """(step, passes the finer-solve check) for each checkpoint of the run's solves.json (`evaluate.py solves`),
+    in step order; empty when it has none or it is unreadable."""
+    try:
+        report = json.loads((run_dir / "solves.json").read_text())
+        found = ((int(Path(c["checkpoint"]).stem.split("_")[1]), bool(c["passes"])) for c in report["checkpoints"])
+        return tuple(sorted(found))
+    except (OSError, ValueError, KeyError, TypeError, IndexError):
+        return ()
+
+
+def solves_text(solves: tuple[tuple[int, bool], ...]) -> str:
+    """e.g. "passes at 5.0, 10.0, 15.0M; not at 20.0, 25.0, 30.0M"."""
+    def steps(ok: bool) -> str:
+        return ", ".join(f"{step / 1e6:.1f}" for step, passes in solves if passes == ok) + "M"
+
+    passing = sum(ok for _, ok in solves)
+    if passing in (0, len(solves)):
+        return f"{'passes' if passing else 'fails'} at all {len(solves)} ({steps(bool(passing))})"
+    return f"passes at {steps(True)}; not at {steps(False)}"
 
 
 def steps_to_fraction(steps: np.ndarray, heights: np.ndarray, fraction: float = 0.9) -> int | None:
@@ -809,7 +832,7 @@ def read_results(out_dir: Path) -> dict[str, list[RunResult]]:
             plot_results.training_seconds(run.train) / 60, perturbed_no_falls(run.folder),
             (total, staged_steps(run.config)),
             steps_to_fraction(plot_results.column(scheduled, "global_step"), heights),
-            run_commits(run.config)))  # fmt: skip
+            run_commits(run.config), solves_over_training(run.folder)))  # fmt: skip
     return {e: sorted(by_experiment[e], key=lambda r: r.seed) for e in EXPERIMENTS if e in by_experiment}
 
 
@@ -955,6 +978,13 @@ def summary_markdown(out_dir: Path) -> str:
         per_seed = ", ".join(f"s{seed}: " + ("-" if n is None else f"{n / 1e6:.2f}M") for seed, n in reached)
         known = [n / 1e6 for _, n in reached if n is not None]
         lines.append(f"| {e} | {per_seed or '-'} | {mean_std(known, 'M', '.2f')} | {PAPER_EFFICIENCY.get(e, '-')} |")
+    checked = {e: [r for r in rs if r.finished and r.solves] for e, rs in results.items()}
+    if any(checked.values()):
+        lines += ["", "| experiment | the finer-solve check at each scheduled checkpoint, per finished seed "
+                      "(`evaluate.py solves`: no fall at the trained solve, at 2x physics rate or 5x solver "
+                      "iterations, heights within 10 %) |", "| --- | --- |"]  # fmt: skip
+        lines += [f"| {e} | " + "; ".join(f"s{r.seed}: {solves_text(r.solves)}" for r in rs) + " |"
+                  for e, rs in checked.items() if rs]  # fmt: skip
     lines += ["", "| the paper's claim | verdict | final jump test, mean ± std over finished seeds "
                   "(n, how many fell) |", "| --- | --- | --- |"]  # fmt: skip
     lines += [f"| {c} | {v} | {n} |" for c, v, n in claims(results)]

@@ -443,3 +443,17 @@ def test_sample_efficiency_and_best_count_the_scheduled_tests_only(tmp_path):
     assert result.finished and result.final == 0.5
     assert result.to_90 == 10_002_432  # not the stop test at 3.46M
     assert result.best == 0.5  # not the stop test at 11.35M
+
+
+def test_solves_over_training_reads_solves_json(tmp_path: Path) -> None:
+    assert sweep.solves_over_training(tmp_path) == ()  # none yet
+    checks = [("ckpt_010002432.pt", False), ("ckpt_005001216.pt", True), ("ckpt_015003648.pt", True)]
+    report = {"checkpoints": [{"checkpoint": f"/x/checkpoints/{name}", "passes": ok} for name, ok in checks]}
+    (tmp_path / "solves.json").write_text(json.dumps(report))
+    solves = sweep.solves_over_training(tmp_path)
+    assert solves == ((5_001_216, True), (10_002_432, False), (15_003_648, True))  # in step order
+    assert sweep.solves_text(solves) == "passes at 5.0, 15.0M; not at 10.0M"
+    assert sweep.solves_text(solves[:1]) == "passes at all 1 (5.0M)"
+    assert sweep.solves_text(solves[1:2]) == "fails at all 1 (10.0M)"
+    (tmp_path / "solves.json").write_text("{broken")
+    assert sweep.solves_over_training(tmp_path) == ()
