@@ -132,6 +132,8 @@ def robustness(checkpoint: str | Path, seeds: int = 5, seconds: float = 30.0, jo
     env_config = resolve_run_config(cfg)["env_config"]
     conds = conditions(env_config)
     if only is not None:
+        if unknown := set(only) - set(conds) or {"nominal", *FINER_SOLVES} - set(only):
+            raise ValueError(f"only= needs the nominal condition and {FINER_SOLVES}, and known ones: {unknown}")
         conds = {name: conds[name] for name in only}
     work = [(str(checkpoint), name, o, seed, seconds) for name, o in conds.items() for seed in range(seeds)]
     start = time.time()
@@ -249,18 +251,27 @@ SOLVE_CONDITIONS = ("nominal", *FINER_SOLVES, REFERENCE_SOLVE)
 
 
 def scheduled_checkpoints(run_folder: Path) -> list[Path]:
-    """The checkpoints of a run's scheduled jump tests after step 0 (one every --save-every, and the final one,
-    as `plot_results.scheduled_tests` picks them), in step order; those no longer on disk are left out."""
+    """The checkpoint files of a run's scheduled jump tests after step 0 (one every --save-every, and the final
+    one, as `plot_results.scheduled_tests` picks them), in step order, whether or not they are still on disk."""
     from plot_results import column, load_run, scheduled_tests  # matplotlib: only for this command
 
     run = load_run(run_folder)
     steps = column(run.eval, "global_step")[scheduled_tests(run)]
-    paths = [run_folder / "checkpoints" / f"ckpt_{int(step):09d}.pt" for step in steps if step > 0]
-    return [path for path in paths if path.is_file()]
+    paths = (run_folder / "checkpoints" / f"ckpt_{int(step):09d}.pt" for step in steps if step > 0)
+    return list(dict.fromkeys(paths))  # a step logged twice is one checkpoint
+
+
+def solves_checkpoints(run_folder: Path) -> list[str]:
+    """The checkpoint file names in the run's solves.json (none when it has none, or it is unreadable)."""
+    try:
+        report = json.loads((run_folder / "solves.json").read_text())
+        return [Path(c["checkpoint"]).name for c in report["checkpoints"]]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
 
 
 def solves_markdown(run_folder: Path, reports: Sequence[dict[str, Any]], command: str, commit: str,
-                    wall_seconds: float) -> str:  # fmt: skip
+                    wall_seconds: float, missing: Sequence[str] = ()) -> str:  # fmt: skip
     """One row per checkpoint: the max jump height from each reset seed (lowest to highest) and how many fell,
     per solve, and the robustness report's verdict on its finer solves."""
     first = reports[0]
@@ -290,6 +301,8 @@ def solves_markdown(run_folder: Path, reports: Sequence[dict[str, Any]], command
             cells.append(f"{_span(heights, '.3f')} m{vs}, {sum(t['fell'] for t in tests)} of {len(tests)} fell")
         step = int(Path(report["checkpoint"]).stem.split("_")[1])
         lines.append(f"| {step:,} | " + " | ".join(cells) + f" | {verdict_text(report)} |")
+    if missing:
+        lines += ["", f"Not on disk, so not replayed: {', '.join(missing)}."]
     return "\n".join(lines + [""])
 
 
@@ -298,10 +311,21 @@ def write_solves(run_folder: Path, seeds: int = 5, seconds: float = 30.0, jobs: 
     (solves.md, solves.json): does the jump hold at finer solves as training goes on?"""
     import shlex
 
-    checkpoints = scheduled_checkpoints(run_folder)
+    scheduled = scheduled_checkpoints(run_folder)
+    if not scheduled:
+        raise UsageError(f"{run_folder / 'eval.csv'} has no scheduled jump test after step 0 (a run logs one "
+                         "every --save-every steps and at its end)")  # fmt: skip
+    checkpoints = [path for path in scheduled if path.is_file()]
+    missing = [path.name for path in scheduled if not path.is_file()]
     if not checkpoints:
-        raise UsageError(f"no checkpoints of scheduled jump tests in {run_folder / 'checkpoints'} "
-                         "(a packed run keeps its final checkpoint only if any)")  # fmt: skip
+        raise UsageError(f"none of the {len(scheduled)} checkpoints of the scheduled jump tests is in "
+                         f"{run_folder / 'checkpoints'}")  # fmt: skip
+    lost = sorted(set(solves_checkpoints(run_folder)) - {path.name for path in checkpoints})
+    if lost:  # a packed run would overwrite its full table with one row
+        raise UsageError(f"{run_folder / 'solves.json'} has {len(lost)} checkpoint(s) no longer on disk "
+                         f"({', '.join(lost[:3])}); move it aside to replace it")  # fmt: skip
+    if missing:
+        print(f"warning: not on disk, so not replayed: {', '.join(missing)}", file=sys.stderr)
     start = time.time()
     reports = []
     for k, checkpoint in enumerate(checkpoints, 1):
@@ -309,9 +333,9 @@ def write_solves(run_folder: Path, seeds: int = 5, seconds: float = 30.0, jobs: 
         reports.append(robustness(checkpoint, seeds, seconds, jobs, only=SOLVE_CONDITIONS))
     wall = time.time() - start
     command, commit = "python " + shlex.join(sys.argv), git_commit()
-    text = solves_markdown(run_folder, reports, command, commit, wall)
+    text = solves_markdown(run_folder, reports, command, commit, wall, missing)
     as_json = {"run_folder": str(run_folder), "command": command, "git_commit": commit,
-               "wall_seconds": round(wall, 1), "checkpoints": reports}  # fmt: skip
+               "wall_seconds": round(wall, 1), "checkpoints": reports, "not_on_disk": missing}  # fmt: skip
     write_atomic(run_folder / "solves.md", text)
     write_atomic(run_folder / "solves.json", json.dumps(as_json, indent=2))
     print(text)

@@ -759,15 +759,22 @@ def solves_over_training(run_dir: Path) -> tuple[tuple[int, bool], ...]:
         return ()
 
 
-def solves_text(solves: tuple[tuple[int, bool], ...]) -> str:
-    """e.g. "passes at 5.0, 10.0, 15.0M; not at 20.0, 25.0, 30.0M"."""
+def solves_text(solves: tuple[tuple[int, bool], ...], steps_done: int = 0) -> str:
+    """e.g. "passes at 5.0, 10.0, 15.0M, not at 20.0, 25.0, 30.0M"; "-" for none. A table that ends before
+    the run's last checkpoint (`steps_done`) says so."""
+    if not solves:
+        return "-"
+
     def steps(ok: bool) -> str:
         return ", ".join(f"{step / 1e6:.1f}" for step, passes in solves if passes == ok) + "M"
 
     passing = sum(ok for _, ok in solves)
     if passing in (0, len(solves)):
-        return f"{'passes' if passing else 'fails'} at all {len(solves)} ({steps(bool(passing))})"
-    return f"passes at {steps(True)}; not at {steps(False)}"
+        text = f"{'passes' if passing else 'fails'} at all {len(solves)} ({steps(bool(passing))})"
+    else:
+        text = f"passes at {steps(True)}, not at {steps(False)}"
+    last = solves[-1][0]
+    return text + (f" (an older table: to {last / 1e6:.1f}M of {steps_done / 1e6:.1f}M)" if last < steps_done else "")
 
 
 def steps_to_fraction(steps: np.ndarray, heights: np.ndarray, fraction: float = 0.9) -> int | None:
@@ -978,13 +985,13 @@ def summary_markdown(out_dir: Path) -> str:
         per_seed = ", ".join(f"s{seed}: " + ("-" if n is None else f"{n / 1e6:.2f}M") for seed, n in reached)
         known = [n / 1e6 for _, n in reached if n is not None]
         lines.append(f"| {e} | {per_seed or '-'} | {mean_std(known, 'M', '.2f')} | {PAPER_EFFICIENCY.get(e, '-')} |")
-    checked = {e: [r for r in rs if r.finished and r.solves] for e, rs in results.items()}
-    if any(checked.values()):
+    if any(r.solves for rs in results.values() for r in rs):
         lines += ["", "| experiment | the finer-solve check at each scheduled checkpoint, per finished seed "
-                      "(`evaluate.py solves`: no fall at the trained solve, at 2x physics rate or 5x solver "
-                      "iterations, heights within 10 %) |", "| --- | --- |"]  # fmt: skip
-        lines += [f"| {e} | " + "; ".join(f"s{r.seed}: {solves_text(r.solves)}" for r in rs) + " |"
-                  for e, rs in checked.items() if rs]  # fmt: skip
+                      f"(`evaluate.py solves`: a nominal replay jumps, none falls at the trained solve, at "
+                      f"{' or '.join(evaluate.FINER_SOLVES)}, and the heights there are within "
+                      f"{100 * evaluate.SOLVE_TOLERANCE:.0f} % of the nominal ones) |", "| --- | --- |"]  # fmt: skip
+        lines += [f"| {e} | " + "; ".join(f"s{r.seed}: {solves_text(r.solves, r.steps)}" for r in done) + " |"
+                  for e, rs in results.items() if (done := [r for r in rs if r.finished])]  # fmt: skip
     lines += ["", "| the paper's claim | verdict | final jump test, mean ± std over finished seeds "
                   "(n, how many fell) |", "| --- | --- | --- |"]  # fmt: skip
     lines += [f"| {c} | {v} | {n} |" for c, v, n in claims(results)]

@@ -793,6 +793,7 @@ def test_solves_replays_the_scheduled_checkpoints_only(tmp_path):
         last = f.read().splitlines()[-1].split(",")
     with open(run_dir / "eval.csv", "a") as f:
         f.write(",".join(["1536", *last[1:-1], "ckpt_000001536.pt"]) + "\n")
+        f.write(",".join(last) + "\n")  # the final test logged twice: still one checkpoint
     assert [p.name for p in evaluate.scheduled_checkpoints(run_dir)] == ["ckpt_000001024.pt", "ckpt_000002048.pt"]
     path = evaluate.write_solves(run_dir, seeds=2, seconds=0.4)
     report = json.loads((run_dir / "solves.json").read_text())
@@ -803,12 +804,23 @@ def test_solves_replays_the_scheduled_checkpoints_only(tmp_path):
         assert r["passes"] is False  # an untrained policy makes no jump
     rows = [line.split(" | ") for line in path.read_text().splitlines() if line.startswith("| ") and "fell" in line]
     assert [row[0] for row in rows] == ["| 1,024", "| 2,048"] and all(len(row) == 6 for row in rows)
-    (ckpts / "ckpt_000001024.pt").unlink()  # a checkpoint no longer on disk is left out
-    assert [p.name for p in evaluate.scheduled_checkpoints(run_dir)] == ["ckpt_000002048.pt"]
+    with pytest.raises(ValueError, match="only= needs the nominal condition"):
+        evaluate.robustness(ckpts / "ckpt_000002048.pt", only=["2x physics rate"])
+    # packed (the final checkpoint only): the table of both is not overwritten by a table of one
+    (ckpts / "ckpt_000001024.pt").unlink()
+    with pytest.raises(UsageError, match="has 1 checkpoint.* no longer on disk .*ckpt_000001024.pt"):
+        evaluate.write_solves(run_dir, seeds=1, seconds=0.4)
+    (run_dir / "solves.json").unlink()
+    evaluate.write_solves(run_dir, seeds=1, seconds=0.4)
+    report = json.loads((run_dir / "solves.json").read_text())
+    assert report["not_on_disk"] == ["ckpt_000001024.pt"] and len(report["checkpoints"]) == 1
+    assert "Not on disk, so not replayed: ckpt_000001024.pt." in (run_dir / "solves.md").read_text()
     for p in ckpts.glob("*.pt"):
         p.unlink()
-    with pytest.raises(UsageError, match="no checkpoints of scheduled jump tests"):
+    with pytest.raises(UsageError, match="none of the 2 checkpoints of the scheduled jump tests is in"):
         evaluate.write_solves(run_dir)
+    (run_dir / "eval.csv").unlink()
+    assert evaluate.main(["solves", str(run_dir)]) == 2  # no jump tests: a one-line error
 
 
 def test_resume_may_change_the_switch_reward_only_while_the_switch_is_ahead(tmp_path):

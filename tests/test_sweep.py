@@ -307,6 +307,12 @@ def test_local_grid_runs_skips_what_is_finished_and_resumes_what_was_stopped(tmp
     assert row[7].strip().endswith("of 1")  # robustness: s1's report counts, s2 has none
     assert [row[k].strip().endswith("of 1 (1 run)") for k in (9, 10, 11)] == [True] * 3, row  # pushes, latency
     assert "one leg: 100→50 beats 50 N·m alone" in summary and "unclear (fewer than 2 finished seeds)" in summary
+    assert "finer-solve check at each scheduled checkpoint" not in summary  # no solves.json yet
+    final = sweep.steps_done(tmp_path / "1leg_ta100_s1")
+    checks = [{"checkpoint": f"ckpt_{final:09d}.pt", "passes": False}]
+    (tmp_path / "1leg_ta100_s1" / "solves.json").write_text(json.dumps({"checkpoints": checks}))
+    summary = run_sweep("summary", str(tmp_path)).stdout
+    assert f"| 1leg_ta100 | s1: fails at all 1 ({final / 1e6:.1f}M); s2: - |" in summary, summary
     config_path = tmp_path / "1leg_ta100_s2" / "config.json"
     config = json.loads(config_path.read_text())
     config_path.write_text(json.dumps({**config, "curriculum_steps": 1234}))  # a plain one-legged run ignores it
@@ -452,8 +458,9 @@ def test_solves_over_training_reads_solves_json(tmp_path: Path) -> None:
     (tmp_path / "solves.json").write_text(json.dumps(report))
     solves = sweep.solves_over_training(tmp_path)
     assert solves == ((5_001_216, True), (10_002_432, False), (15_003_648, True))  # in step order
-    assert sweep.solves_text(solves) == "passes at 5.0, 15.0M; not at 10.0M"
-    assert sweep.solves_text(solves[:1]) == "passes at all 1 (5.0M)"
-    assert sweep.solves_text(solves[1:2]) == "fails at all 1 (10.0M)"
+    assert sweep.solves_text(solves, 15_003_648) == "passes at 5.0, 15.0M, not at 10.0M"
+    assert sweep.solves_text(solves[:1], 5_001_216) == "passes at all 1 (5.0M)"
+    assert sweep.solves_text(solves[1:2], 30_003_200) == "fails at all 1 (10.0M) (an older table: to 10.0M of 30.0M)"
+    assert sweep.solves_text(()) == "-"
     (tmp_path / "solves.json").write_text("{broken")
     assert sweep.solves_over_training(tmp_path) == ()
