@@ -261,13 +261,14 @@ def scheduled_checkpoints(run_folder: Path) -> list[Path]:
     return list(dict.fromkeys(paths))  # a step logged twice is one checkpoint
 
 
-def solves_checkpoints(run_folder: Path) -> list[str]:
-    """The checkpoint file names in the run's solves.json (none when it has none, or it is unreadable)."""
+def solves_checkpoints(run_folder: Path) -> dict[str, bool]:
+    """Checkpoint file name -> whether it passes, from the run's solves.json (empty when it has none, or it is
+    unreadable)."""
     try:
         report = json.loads((run_folder / "solves.json").read_text())
-        return [Path(c["checkpoint"]).name for c in report["checkpoints"]]
+        return {Path(c["checkpoint"]).name: bool(c["passes"]) for c in report["checkpoints"]}
     except (OSError, ValueError, KeyError, TypeError):
-        return []
+        return {}
 
 
 def solves_markdown(run_folder: Path, reports: Sequence[dict[str, Any]], command: str, commit: str,

@@ -751,11 +751,12 @@ def perturbed_no_falls(run_dir: Path) -> dict[str, tuple[int, int]]:
 def solves_over_training(run_dir: Path) -> tuple[tuple[int, bool], ...]:
     """(step, passes the finer-solve check) for each checkpoint of the run's solves.json (`evaluate.py solves`),
     in step order; empty when it has none or it is unreadable."""
+    import evaluate
+
     try:
-        report = json.loads((run_dir / "solves.json").read_text())
-        found = ((int(Path(c["checkpoint"]).stem.split("_")[1]), bool(c["passes"])) for c in report["checkpoints"])
-        return tuple(sorted(found))
-    except (OSError, ValueError, KeyError, TypeError, IndexError):
+        return tuple(sorted((int(Path(name).stem.split("_")[1]), ok)
+                            for name, ok in evaluate.solves_checkpoints(run_dir).items()))  # fmt: skip
+    except (ValueError, IndexError):  # a checkpoint name not of the trainer's
         return ()
 
 
